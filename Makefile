@@ -10,7 +10,7 @@ RUN_DIR ?= runs/$(shell date +%Y%m%d-%H%M%S)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv demo simulate test bench golden colcon clean
+.PHONY: venv demo simulate test bench faults golden colcon clean
 
 venv: $(STAMP)
 $(STAMP): requirements.txt src/coil_deploy/setup.py
@@ -35,6 +35,15 @@ test: venv
 
 bench: venv
 	$(PY) bench/run_bench.py --out runs/bench/results.json
+
+# Fault-detection latency over FAULT_RUNS runs of test/test_faults.py -> runs/faults/
+FAULT_RUNS ?= 3
+faults: venv
+	mkdir -p runs/faults; rm -f runs/faults/measurements.jsonl
+	for i in $$(seq $(FAULT_RUNS)); do \
+	  COIL_DEPLOY_FAULT_LOG=$$PWD/runs/faults/measurements.jsonl \
+	    $(PY) -m pytest test/test_faults.py -q -p no:cacheprovider || exit 1; done
+	$(PY) bench/fault_table.py runs/faults/measurements.jsonl --out runs/faults/latency.json
 
 golden: venv
 	$(PY) test/make_golden.py

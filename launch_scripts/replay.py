@@ -77,7 +77,8 @@ def main(argv=None) -> int:
         return 2
     import rclpy
     from coil_deploy import wire
-    from coil_deploy.nodes.common import qos
+    from coil_deploy.nodes.common import qos, topic_qos
+    from coil_deploy.topics import BY_NAME
     from coil_deploy.nodes.recorder import message_class
     from coil_deploy.topics import BY_NAME, CLOCK
     rclpy.init()
@@ -88,7 +89,9 @@ def main(argv=None) -> int:
         info = BY_NAME.get(t)
         if info is None:
             continue
-        pubs[t] = node.create_publisher(message_class(info.type), t, qos(info.role))
+        # topic_qos: the watched outputs offer their liveliness lease, as the nodes do
+        pubs[t] = node.create_publisher(message_class(info.type), t,
+                                        topic_qos(t) if t in BY_NAME else qos(info.role))
     clock = None
     if not args.no_clock and '/clock' not in pubs:
         from rosgraph_msgs.msg import Clock

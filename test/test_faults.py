@@ -1,13 +1,23 @@
 """Fault injection on the running graph (separate processes, as a user runs it).
 
-kill -9 of a node mid-deployment must end in a timely, explained break: the supervisor's
-heartbeat watchdog names the silent node, or, when the supervisor itself is killed, the
-plant's dead-man switch stops injection and base motion. Nothing recorded is lost.
+Every fault must end in a timely, explained break, no node may crash or command a
+non-finite value, and nothing recorded may be lost:
+- kill -9 of a controller or the growth estimator: the supervisor breaks on the lost
+  liveliness of its output within 100 ms of its last message; kill -9 of the supervisor:
+  the plant's dead-man switch stops injection and base motion within 100 ms;
+- NaN, Inf, an out-of-range value, a stale stamp and a burst of 1000 messages published
+  into /fbg/joint_states and /fluoro/base_displacement by an outside node;
+- an FBG dropout (lockstep: sim time; realtime: wall time) and /safety/reset;
+- SIGINT and SIGTERM to bringup.py mid-run: every node's published count equals the bag's.
+
+With COIL_DEPLOY_FAULT_LOG=FILE every test appends its measured detection latency to FILE
+(JSON lines; `make faults` runs the tests repeatedly and tabulates them).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import signal
@@ -15,135 +25,478 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coil_deploy.bag_reader import read_bag
-from coil_deploy.orchestration import claim_domain_id
+from coil_deploy.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, override
 
 pytestmark = pytest.mark.timeout(300)
-TIMEOUT = 0.1          # s: supervisor watchdog; the plant's dead-man switch is 2x (200 ms)
+H = 0.002                                   # control period of the scenarios here (500 Hz)
+FBG, FLUORO = '/fbg/joint_states', '/fluoro/base_displacement'
+COMMAND_SERIES = ('tendon_torque_cmd', 'base_velocity_cmd', 'injection_rate_cmd',
+                  'coil_growth', 'tip_target', 'joint_targets', 'force_estimate')
 
-
-def watch_clock(domain: int, until: float, timeout: float = 120.0) -> bool:
-    """Wait until the graph's sim time passes ``until`` (a subscriber on /clock)."""
-    import rclpy
-    from rosgraph_msgs.msg import Clock
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('fault_watch', context=ctx)
-    seen = threading.Event()
-
-    def on_clock(msg):
-        if msg.clock.sec + 1e-9 * msg.clock.nanosec >= until:
-            seen.set()
-    node.create_subscription(Clock, '/clock', on_clock, 10)
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    deadline = time.monotonic() + timeout
-    while not seen.is_set() and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.1)
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
-    return seen.is_set()
-
-
-def run_and_kill(tmp_path, victim: str):
-    """R4-A with growth and base motion from 0.5 s; kill -9 ``victim`` at t >= 1 s."""
-    files = [CONFIG / 'r4a_deployment.yaml', override(tmp_path, 'fault.yaml', f"""
+# R4-A mid-deployment: coil injection and base motion from 0.5 s
+DEPLOYING = """
 /**:
   ros__parameters:
     scenario:
-      duration: 30.0
+      duration: {duration}
     operator:
       injection_start: 0.5
-    supervisor:
-      heartbeat_timeout: {TIMEOUT}
 base_controller:
   ros__parameters:
     base:
       start_time: 0.5
-""")]
-    domain = claim_domain_id()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    argv = [sys.executable, str(BRINGUP), '--out', str(tmp_path / 'run'), '--no-report',
-            '--timeout', '90']
-    for f in files:
-        argv += ['--scenario', str(f)]
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT)
-    try:
-        reached = watch_clock(domain, 1.0, timeout=180.0)
-        if not reached:
-            proc.send_signal(signal.SIGINT)
-            out, err = proc.communicate(timeout=60)
-            logs = ''.join(f'\n--- {p.name}: ' + p.read_text()[-400:]
-                           for p in sorted((tmp_path / 'run' / 'logs').glob('*.log')))
-            pytest.fail(f'the graph did not reach t = 1 s in domain {domain}: {err[-800:]}'
-                        + logs)
-        pids = subprocess.run(['pgrep', '-f', f'bin/{victim} .*{tmp_path}'],
+"""
+
+
+def log_measurement(fault: str, latency_ms: float, **extra) -> None:
+    path = os.environ.get('COIL_DEPLOY_FAULT_LOG')
+    if path:
+        with open(path, 'a') as f:
+            f.write(json.dumps({'fault': fault, 'latency_ms': latency_ms, **extra}) + '\n')
+
+
+class Probe:
+    """An outside rclpy node in the graph's domain: watches /clock, /safety/break and FBG
+    arrivals, publishes injected samples, calls /safety/reset."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool
+        from std_srvs.srv import Trigger
+        from coil_deploy.nodes.common import qos, topic_qos
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('fault_probe', context=self.ctx)
+        self.clock = -1.0
+        self.breaks: list[tuple[float, bool]] = []        # (wall time, value)
+        self.fbg_arrivals: list[tuple[float, float]] = []  # (wall time, stamp)
+        self.latest: dict[str, tuple[float, tuple]] = {}   # topic: (stamp, positions)
+        n = self.node
+        n.create_subscription(Clock, '/clock', self._on_clock, qos('clock'))
+        n.create_subscription(Bool, '/safety/break', self._on_break, topic_qos('/safety/break'))
+        n.create_subscription(JointState, FBG, self._on_fbg, topic_qos(FBG))
+        n.create_subscription(JointState, FLUORO, self._on_fluoro, topic_qos(FLUORO))
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.break_reasons: list[str] = []
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                              topic_qos('/diagnostics'))
+        self.pubs = {t: n.create_publisher(JointState, t, topic_qos(t)) for t in (FBG, FLUORO)}
+        self.reset_client = n.create_client(Trigger, '/safety/reset')
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(n)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_clock(self, msg) -> None:
+        self.clock = max(self.clock, msg.clock.sec + 1e-9 * msg.clock.nanosec)
+
+    def _on_break(self, msg) -> None:
+        self.breaks.append((time.time(), bool(msg.data)))
+
+    def _on_fbg(self, msg) -> None:
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.fbg_arrivals.append((time.time(), stamp))
+        self.latest[FBG] = (stamp, tuple(msg.position))
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            kv = {v.key: v.value for v in st.values}
+            if st.name == 'safety_supervisor' and kv.get('broken') == 'true':
+                self.break_reasons.append(kv.get('reason', st.message))
+
+    def _on_fluoro(self, msg) -> None:
+        self.latest[FLUORO] = (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                               tuple(msg.position))
+
+    def wait(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def broken_since(self) -> float | None:
+        return next((t for t, v in self.breaks if v), None)
+
+    def publish(self, topic: str, stamp: float, values) -> None:
+        from sensor_msgs.msg import JointState
+        msg = JointState()
+        sec = math.floor(stamp)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(round((stamp - sec) * 1e9))
+        msg.name = ['tip_joint_1', 'tip_joint_2'] if topic == FBG else ['base_insertion']
+        msg.position = [float(v) for v in values]
+        self.pubs[topic].publish(msg)
+
+    def reset(self, timeout: float = 10.0):
+        from std_srvs.srv import Trigger
+        assert self.reset_client.wait_for_service(timeout_sec=timeout)
+        future = self.reset_client.call_async(Trigger.Request())
+        assert self.wait(future.done, timeout)
+        return future.result()
+
+    def close(self) -> None:
+        import rclpy
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+class Graph:
+    """bringup.py as a subprocess in its own DDS domain, with a probe beside it."""
+    running: list['Graph'] = []
+
+    def __init__(self, tmp_path: Path, files, *extra: str, timeout: float = 120.0) -> None:
+        Graph.running.append(self)
+        self.out = tmp_path / 'run'
+        self.domain = claim_domain_id()
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        argv = [sys.executable, str(BRINGUP), '--out', str(self.out), '--no-report',
+                '--timeout', str(timeout)]
+        for f in files:
+            argv += ['--scenario', str(f)]
+        self.probe = Probe(self.domain)
+        self.proc = subprocess.Popen(argv + list(extra), env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+    def wait_clock(self, t: float, timeout: float = 120.0) -> None:
+        if not self.probe.wait(lambda: self.probe.clock >= t or self.proc.poll() is not None,
+                               timeout) or self.proc.poll() is not None:
+            self.fail(f'the graph did not reach t = {t} s')
+
+    def fail(self, what: str) -> None:
+        self.stop()
+        logs = ''.join(f'\n--- {p.name}: ' + p.read_text()[-600:]
+                       for p in sorted((self.out / 'logs').glob('*.log')))
+        pytest.fail(f'{what} (domain {self.domain}): {self.err[-800:]}' + logs)
+
+    def pid(self, executable: str) -> int:
+        pids = subprocess.run(['pgrep', '-f', f'bin/{executable} .*{self.out.parent}'],
                               capture_output=True, text=True).stdout.split()
         assert len(pids) == 1, pids
-        os.kill(int(pids[0]), signal.SIGKILL)
-        out, err = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:              # never leave a graph running for the next test
-            proc.send_signal(signal.SIGINT)
+        return int(pids[0])
+
+    def finish(self, timeout: float = 150.0):
+        try:
+            _, self.err = self.proc.communicate(timeout=timeout)
+        finally:
+            self.stop()
+        self.summary = json.loads((self.out / 'summary.json').read_text())
+        self.bag = read_bag(self.out / 'bag')
+        return self.proc.returncode
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:         # never leave a graph running for the next test
+            self.proc.send_signal(signal.SIGINT)
             try:
-                proc.wait(30)
+                self.proc.wait(30)
             except subprocess.TimeoutExpired:
-                proc.kill()
-    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
-    return proc.returncode, summary, err, read_bag(tmp_path / 'run' / 'bag')
+                self.proc.kill()
+        if not hasattr(self, 'err'):
+            self.err = self.proc.stderr.read() if self.proc.stderr else ''
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
+            release_domain_id(self.domain)
+
+
+@pytest.fixture(autouse=True)
+def _stop_graphs():
+    """Whatever a test asserted, its graph and probe are stopped (no process, no DDS
+    thread outlives the test)."""
+    yield
+    while Graph.running:
+        Graph.running.pop().stop()
+
+
+def deploying(tmp_path, duration: float = 30.0, extra: str = ''):
+    return [CONFIG / 'r4a_deployment.yaml',
+            override(tmp_path, 'deploying.yaml', DEPLOYING.format(duration=duration) + extra)]
 
 
 def after(series, field, t0):
-    return series[field][series.stamp > t0 + 1e-9]
+    return np.asarray(series[field])[series.stamp > t0 + 1e-9]
 
+
+def commands_finite(bag) -> list[str]:
+    """Command topics carrying a non-finite value (should be none)."""
+    bad = []
+    for name in COMMAND_SERIES:
+        ts = getattr(bag, name)
+        for field, values in (ts.fields.items() if ts is not None else ()):
+            if not np.isfinite(np.asarray(values, dtype=float)).all():
+                bad.append(f'{name}.{field}')
+    return bad
+
+
+def ms_after_last_message(reason: str) -> float:
+    return float(re.search(r'(-?\d+) ms after its last message', reason).group(1))
+
+
+# --- kill -9 ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('victim, topics', [
-    ('joint_controller', ('torque', 'force_estimate')),   # killed between its messages
+    ('joint_controller', ('torque', 'force_estimate')),
     ('base_controller', ('wdot',)),
     ('growth_estimator', ('growth',)),
 ])
-def test_killed_node_breaks_within_the_timeout(tmp_path, victim, topics):
-    code, summary, err, bag = run_and_kill(tmp_path, victim)
-    assert code == 3, err
-    assert summary['outcome'] == 'break'
-    reason = summary['break']['reason']
-    assert reason.startswith('heartbeat_lost') and any(t in reason for t in topics), reason
-    assert victim in summary['lost_nodes']
-    t_break = summary['break']['time']
-    # The break is at most one control period after the tick whose output never came.
-    # (The bag may end earlier for the victim's topic: a killed process cannot deliver
-    # what it had queued, and the recorder may run up to sim.recorder_lag behind.)
-    waited_for = float(re.search(r'for t = ([0-9.]+) s', reason).group(1))
-    assert waited_for <= t_break <= waited_for + 2 * 0.002 + 1e-9, (waited_for, t_break)
-    own = {'joint_controller': bag.tendon_torque_cmd, 'base_controller': bag.base_velocity_cmd,
-           'growth_estimator': bag.coil_growth}[victim]
-    assert own.stamp.max() < waited_for + 1e-9
-    # The plant stops injection and base motion at the break itself; the operator and
-    # the base controller, which run ahead, may have sent one more period's command
-    # computed before a re-issued verdict: from one period after the break all are zero.
-    settle = t_break + 0.002
-    assert (after(bag.injection_rate_cmd, 'tau_in', settle) == 0.0).all()
-    if victim != 'base_controller':
-        assert (after(bag.base_velocity_cmd, 'wdot', settle) == 0.0).all()
-    # the run went on for post_break_duration with the commands held
-    # (counted from the tick at which the plant applied the break: within a few ticks)
-    assert summary['simulated_time_s'] == pytest.approx(t_break + 0.25, abs=0.012)
+def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
+    g = Graph(tmp_path, deploying(tmp_path))
+    g.wait_clock(1.0)
+    os.kill(g.pid(victim), signal.SIGKILL)
+    code = g.finish()
+    assert code == 3, g.err
+    s, bag = g.summary, g.bag
+    reason = s['break']['reason']
+    assert reason.startswith('heartbeat_lost') and 'lost liveliness' in reason, reason
+    assert any(t in reason for t in topics), reason
+    assert victim in s['lost_nodes']
+    latency = ms_after_last_message(reason)
+    log_measurement(f'kill -9 {victim}', latency)
+    assert 0 <= latency < 100, reason
+    t_break = s['break']['time']
+    # Injection and base motion stop at the break: the operator's command is zero from
+    # one period after it, and the measured base displacement does not move any more.
+    assert (after(bag.injection_rate_cmd, 'tau_in', t_break + H) == 0.0).all()
+    w_after = after(bag.base_displacement, 'w', t_break + H)
+    assert len(w_after) > 50 and np.ptp(w_after) == 0.0, np.ptp(w_after)
+    assert not commands_finite(bag)
+    # the run went on for post_break_duration with the lost command held
+    assert s['simulated_time_s'] == pytest.approx(t_break + 0.25, abs=0.012)
+    # the other nodes exited cleanly and lost nothing they published
+    counts = s['published_messages']['nodes']
+    assert set(counts) == {'plant_simulator', 'joint_controller', 'base_controller',
+                           'growth_estimator', 'safety_supervisor', 'operator_console'} - {victim}
+    for node, c in counts.items():
+        for topic, n in c['counts'].items():
+            if topic in s['recorded_messages'] and topic not in ('/diagnostics',
+                                                                 '/visualization/markers'):
+                assert s['recorded_messages'][topic] == n, (node, topic)
 
 
-def test_killed_supervisor_trips_the_dead_man_switch(tmp_path):
-    code, summary, err, bag = run_and_kill(tmp_path, 'safety_supervisor')
-    assert code == 3, err
-    assert summary['outcome'] == 'break'
-    assert summary['break']['reason'].startswith('supervisor_lost'), summary['break']
-    assert 'safety_supervisor' in summary['lost_nodes']
+def test_killed_supervisor_trips_the_dead_man_switch_within_100ms(tmp_path):
+    g = Graph(tmp_path, deploying(tmp_path))
+    g.wait_clock(1.0)
+    os.kill(g.pid('safety_supervisor'), signal.SIGKILL)
+    code = g.finish()
+    assert code == 3, g.err
+    s, bag = g.summary, g.bag
+    reason = s['break']['reason']
+    assert reason.startswith('supervisor_lost') and 'lost liveliness' in reason, reason
+    assert 'safety_supervisor' in s['lost_nodes']
+    latency = ms_after_last_message(reason)
+    log_measurement('kill -9 safety_supervisor', latency)
+    assert 0 <= latency < 100, reason
     # the plant stopped at the tick it waited for the verdict, and nothing after it
-    t_stop = summary['break']['time']
-    assert f't = {t_stop:.3f} s' in summary['break']['reason']
+    t_stop = float(re.search(r'after t = ([0-9.]+) s', reason).group(1))
     assert bag.contact_force.stamp.max() <= t_stop + 1e-9
+
+
+# --- bad samples from an outside publisher --------------------------------------------------
+
+INJECTIONS = {
+    # name: (values for FBG, values for fluoroscopy (None: the newest real sample's),
+    #        stamp offset from the newest real sample in s, messages, reason code)
+    'nan': ((math.nan, 0.5), (math.nan,), 0.1, 1, 'non_finite_input'),
+    'inf': ((0.3, math.inf), (math.inf,), 0.1, 1, 'non_finite_input'),
+    'out_of_range': ((4.0, 0.5), (1.0,), 0.1, 1, 'sensor_out_of_range'),
+    'stale_stamp': (None, None, -0.5, 1, 'stale_stamp'),    # plausible values, old stamp
+    'burst': (None, None, 1.0, 1000, 'sensor_burst'),       # plausible, 1 us apart
+}
+
+
+@pytest.mark.parametrize('topic', [FBG, FLUORO])
+@pytest.mark.parametrize('fault', list(INJECTIONS))
+def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
+    fbg_values, fluoro_values, offset, count, expected = INJECTIONS[fault]
+    g = Graph(tmp_path, deploying(tmp_path, duration=3.0))
+    g.wait_clock(1.0)
+    assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= 3, 10.0)
+    stamp, real = g.probe.latest[topic]
+    values = (fbg_values if topic == FBG else fluoro_values) or real
+    wall = time.time()
+    for i in range(count):                  # the burst: stamps 1 us apart
+        g.probe.publish(topic, stamp + offset + i * 1e-6, values)
+    seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
+    t_seen = g.probe.broken_since()
+    code = g.finish()
+    assert seen and code == 3, g.err
+    s = g.summary
+    reason = s['break']['reason']
+    assert reason.split(':')[0] == expected and topic in reason, reason
+    assert s['break']['time'] >= 1.0
+    latency = 1e3 * (t_seen - wall)
+    log_measurement(f'{fault} on {topic}', latency)
+    # no node crashed (each exited 0 on the orchestrator's SIGINT), none was lost
+    assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
+    assert not s['lost_nodes']
+    assert not commands_finite(g.bag), commands_finite(g.bag)
+    assert s['messages_lost'] == {}, s['messages_lost']
+    assert s['messages_from_elsewhere'] == {topic: count}      # the injected ones, recorded
+
+
+# --- sensor dropout ------------------------------------------------------------------------
+
+DROPOUT = """
+/**:
+  ros__parameters:
+    scenario:
+      duration: {duration}
+    sim:
+      post_break_duration: {post_break}
+    faults:
+      fbg_dropout_start: {start}
+      fbg_dropout_duration: {length}
+"""
+
+
+def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
+    """Lockstep: the dropout is part of the sample schedule; the supervisor sees it only
+    from the stamps (sim time) and breaks exactly where the in-process simulation does."""
+    from coil_deploy.core.params import load_scenario
+    from coil_deploy.core.simulation import run
+    files = [CONFIG / 'r3a_force_regulation.yaml', override(tmp_path, 'dropout.yaml', DROPOUT.format(
+        duration=1.6, post_break=0.25, start=1.0, length=0.2))]
+    expected = run(load_scenario(files))
+    g = Graph(tmp_path, files)
+    code = g.finish()
+    assert code == 3, g.err
+    s = g.summary
+    assert s['break']['reason'] == expected.break_reason
+    assert s['break']['time'] == pytest.approx(expected.break_time, abs=1e-9)
+    assert expected.break_reason.startswith('sensor_stale') and FBG in expected.break_reason
+    assert s['messages_lost'] == {}
+    log_measurement('FBG dropout 0.2 s (lockstep)', 1e3 * (expected.break_time - 0.998) - 100.0,
+                    note='sim time beyond the 100 ms sensor_timeout')
+    # no FBG sample stamped inside the dropout was published
+    st = g.bag.joint_states.stamp
+    assert not ((st >= 1.0 - 1e-9) & (st < 1.2 - 1e-9)).any()
+
+
+def test_reset_is_refused_while_the_stream_is_silent_and_accepted_after(tmp_path):
+    """Lockstep, a 3 s FBG dropout from 3.5 s (R3-A settled): the break comes at 3.6 s;
+    /safety/reset called while the sim clock is inside the dropout is refused with the
+    stale stream named; called once samples flow again, it is accepted and /safety/break
+    goes false."""
+    start, length = 3.5, 3.0
+    files = [CONFIG / 'r3a_force_regulation.yaml', override(tmp_path, 'dropout.yaml', DROPOUT.format(
+        duration=start + length + 2.0, post_break=length + 1.5, start=start, length=length))]
+    g = Graph(tmp_path, files)
+    p = g.probe
+    if not p.wait(lambda: p.broken_since() is not None or g.proc.poll() is not None, 90.0):
+        g.fail('no break')
+    assert p.wait(lambda: p.break_reasons, 5.0)
+    assert p.break_reasons[0].startswith('sensor_stale') and FBG in p.break_reasons[0]
+    before = p.clock
+    refused = p.reset()
+    after_call = p.clock
+    assert start < before and after_call < start + length, (before, after_call)  # inside it
+    assert not refused.success and 'sensor_stale' in refused.message, refused.message
+    g.wait_clock(start + length + 0.2)
+    accepted = p.reset()
+    assert accepted.success, accepted.message
+    assert p.wait(lambda: p.breaks[-1][1] is False, 5.0)
+    code = g.finish()
+    assert code == 3, g.err
+    assert g.summary['break']['time'] == pytest.approx(start + 0.1, abs=1e-9)
+
+
+def test_dropout_in_realtime_breaks_on_wall_time(tmp_path):
+    """Realtime: the FBG stream stops for 0.5 s at 1 s; the supervisor's wall-time check
+    (here a 0.25 s timeout: this 2-core machine stalls a realtime node for up to ~120 ms)
+    breaks inside the dropout. A realtime run on this machine may break earlier for a
+    load-made reason (an overshoot, see test_graph): then it is run again, at most 3 times,
+    and the earlier reasons are reported."""
+    start, length, timeout = 1.0, 0.5, 0.25
+    earlier = []
+    for attempt in range(3):
+        run_dir = tmp_path / f'attempt{attempt}'
+        run_dir.mkdir()
+        files = [CONFIG / 'r3a_force_regulation.yaml', override(run_dir, 'dropout.yaml', DROPOUT.format(
+            duration=start + length + 1.0, post_break=0.5, start=start, length=length)
+            + f'    supervisor:\n      sensor_timeout: {timeout}\n')]
+        g = Graph(run_dir, files, '--realtime')
+        p = g.probe
+        if not p.wait(lambda: p.broken_since() is not None or g.proc.poll() is not None, 60.0):
+            g.fail('no break')
+        t_seen = p.broken_since()
+        assert p.wait(lambda: p.break_reasons, 5.0)
+        reason = p.break_reasons[0]
+        t0 = p.fbg_arrivals[0][1]
+        before = [a for a, st in p.fbg_arrivals if st < t0 + start]
+        g.finish()
+        if reason.startswith('sensor_stale') and FBG in reason and 'wall time' in reason:
+            break
+        earlier.append(reason)
+    else:
+        pytest.fail(f'no dropout break in 3 realtime runs: {earlier}')
+    gap = float(re.search(r'for ([0-9.]+) s', reason).group(1))
+    assert timeout < gap < length, reason           # inside the dropout, after the timeout
+    log_measurement('FBG dropout 0.5 s (realtime)', 1e3 * (t_seen - max(before)) - 1e3 * timeout,
+                    note=f'beyond the {timeout * 1e3:.0f} ms sensor_timeout; earlier runs: '
+                         f'{earlier}')
+
+
+# --- SIGINT / SIGTERM to bringup ---------------------------------------------------------------
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_run_loses_nothing(tmp_path, sig):
+    g = Graph(tmp_path, deploying(tmp_path))
+    g.wait_clock(1.5)
+    g.proc.send_signal(sig)
+    code = g.finish(timeout=60.0)
+    assert code == 1, g.err                  # interrupted
+    assert 'interrupted' in g.err
+    s, bag = g.summary, g.bag
+    assert s['outcome'] == 'interrupted'
+    assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
+    nodes = s['published_messages']['nodes']
+    assert len(nodes) == 6, sorted(nodes)
+    assert s['messages_lost'] == {}, s['messages_lost']
+    published = s['published_messages']['total']
+    assert set(published) - set(s['recorded_messages']) == {'/parameter_events'}
+    for topic, n in s['recorded_messages'].items():
+        assert published.get(topic, 0) == n, (topic, published.get(topic), n)
+    # the bag file itself (not only the recorder's counters) holds them
+    for topic, n in bag.message_counts.items():
+        assert published.get(topic) == n, (topic, published.get(topic), n)
+    assert bag.contact_force.stamp.max() >= 1.5               # it was mid-run
+    log_measurement(f'{signal.Signals(sig).name} to bringup', 0.0,
+                    messages=int(sum(bag.message_counts.values())), lost=0)
+
+
+# --- a scenario designed to break ---------------------------------------------------------------
+
+def test_half_beta_breaks_through_the_graph_where_the_thesis_expects(tmp_path):
+    """R4-A with beta*/2 (scenarios.md): the base is too slow, the target leaves C_join
+    at 9.968 s; the graph breaks there for that reason, exactly as in-process."""
+    from coil_deploy.core.params import load_scenario
+    from coil_deploy.core.simulation import run
+    files = [CONFIG / 'r4a_deployment_half_beta.yaml']
+    expected = run(load_scenario(files))
+    g = Graph(tmp_path, files)
+    code = g.finish(timeout=240.0)
+    assert code == 3, g.err
+    s = g.summary
+    assert s['break']['time'] == pytest.approx(9.968, abs=1e-9) == expected.break_time
+    assert s['break']['reason'] == expected.break_reason
+    assert s['break']['reason'].startswith('target_outside_c_join')
+    assert s['messages_lost'] == {}

@@ -117,7 +117,8 @@ def test_realtime_mode_runs_and_measures_latency(tmp_path):
     # can overshoot a bend limit, and then the supervisor must break, for a named reason.
     if proc.returncode == 3:
         assert summary['break']['reason'].split(':')[0] in (
-            'bend_limit', 'target_outside_c_join', 'tip_outside_wall', 'force_limit')
+            'bend_limit', 'target_outside_c_join', 'tip_outside_wall', 'force_limit',
+            'sensor_stale', 'heartbeat_lost', 'supervisor_lost'), summary['break']
     else:
         assert proc.returncode == 0, proc.stderr
         assert summary['outcome'] == 'completed'

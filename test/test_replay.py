@@ -28,7 +28,7 @@ from coil_deploy.core.joint_controller import JointController
 from coil_deploy.core.model import model_from_values
 from coil_deploy.core.params import load_scenario, scenario_for_node
 from coil_deploy.core.simulation import max_growth_rate
-from coil_deploy.core.supervisor import Supervisor, SupervisorInputs
+from coil_deploy.core.supervisor import SupervisorInputs, supervisor_from_values
 from coil_deploy.graph import WIRING, ros_arguments
 from coil_deploy.nodes.lockstep import Schedule
 from golden import GOLDENS, ROOT, bag_of
@@ -149,10 +149,7 @@ def test_offline_supervisor_reproduces_verdicts(recording):
     rec, s = recording, recording.sched
     v = scenario_for_node(rec.scenario, 'safety_supervisor')
     model = model_from_values(v)
-    sup = Supervisor(model, FeasibleRegion(model, v['base.centre_line_cuts']),
-                     v['force.target'], v['force.max'], v['supervisor.force_margin'],
-                     v['supervisor.bend_tolerance'], v['supervisor.break_on_unreachable'],
-                     v['supervisor.enforce_target_limits'])
+    sup = supervisor_from_values(v, model, FeasibleRegion(model, v['base.centre_line_cuts']))
     out = {}
     for k in rec.ticks('/safety/status'):
         prev = s.previous(k)

@@ -41,7 +41,7 @@ def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time:
             if rec.name == 'plant_simulator' and rec.values.get('reason'):
                 brk = (rec.stamp - t0, rec.values['reason'])
     completed = outcome == 'completed'
-    return summarise(
+    result = summarise(
         scenario=values['scenario.name'], mode=mode, completed=completed,
         break_time=brk[0] if brk else None, break_reason=brk[1] if brk else '',
         t=t, f_e=cf['F_e'] if cf is not None else [],
@@ -53,3 +53,6 @@ def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time:
         base_start=values['base.start_time'], wall_time=wall_time,
         extra={**extra, 'messages': int(sum(run.message_counts.values())),
                'missing_topics': list(run.missing_topics)})
+    if outcome not in ('completed', 'break'):      # interrupted, unknown: say so
+        result['outcome'] = outcome
+    return result

@@ -11,7 +11,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from coil_deploy.nodes.common import stamp_ns, topic_qos
+from coil_deploy.nodes.common import qos, stamp_ns, topic_qos
+from coil_deploy.topics import BY_NAME
 
 
 class Monitor(Node):
@@ -30,7 +31,7 @@ class Monitor(Node):
         if self.realtime:           # latency of every command: its stamp vs its arrival
             self.create_subscription(JointState, '/catheter/tendon_torque_cmd',
                                      self._on_torque,
-                                     topic_qos('/catheter/tendon_torque_cmd'))
+                                     qos(BY_NAME['/catheter/tendon_torque_cmd'].role))
         else:                       # progress only: /clock at 10 Hz would do, keep cheap
             self.create_subscription(Clock, '/clock', self._on_clock, topic_qos('/clock'))
         self.start_client = self.create_client(Trigger, '/plant/start')

@@ -45,6 +45,14 @@ def claim_domain_id(preferred: int | None = None) -> int:
     raise RuntimeError('no free ROS_DOMAIN_ID in 1..101')
 
 
+def release_domain_id(domain: int) -> None:
+    """Give a claimed ROS_DOMAIN_ID back (a test process runs many graphs one after the
+    other; 101 ids are not many)."""
+    f = _domain_locks.pop(domain, None)
+    if f is not None:
+        f.close()                          # closing releases the flock
+
+
 @dataclass
 class Result:
     outcome: str = 'unknown'         # completed | break | unknown
@@ -71,6 +79,9 @@ class Progress:
     def done(self) -> None:
         if self.enabled:
             sys.stderr.write('\n')
+
+
+STOP_TIMEOUT_S = 20.0
 
 
 class GraphRun:
@@ -112,11 +123,16 @@ class GraphRun:
         for p in self.procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10.0
-        for p in self.procs.values():
+        # a node first waits (<= 2 s) until its messages are acknowledged, then exits
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        self.killed = []
+        for name, p in self.procs.items():
             try:
                 p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                print(f'warning: {name} did not exit within {STOP_TIMEOUT_S:.0f} s of SIGINT: '
+                      'killed', file=sys.stderr)
+                self.killed.append(name)
                 p.kill()
                 p.wait()
         return {n: p.returncode for n, p in self.procs.items()}
@@ -220,7 +236,8 @@ class GraphRun:
         res.wall_time = time.monotonic() - t_start
         self._drain()
         res.sim_time = self.monitor.sim_time
-        res.outcome = self.monitor.outcome or 'unknown'
+        res.outcome = self.monitor.outcome or ('interrupted' if interrupted.is_set()
+                                               else 'unknown')
         return res
 
     def _drain(self, timeout: float = 30.0) -> None:
@@ -255,7 +272,16 @@ class GraphRun:
         codes = self._stop_processes()
         self.exit_codes = codes
         if self.recorder is not None:
-            time.sleep(0.2)                # the last messages in flight
+            # Each node waited for the recorder's acknowledgements before exiting; what was
+            # acknowledged may still be queued in the recorder's reader: write it all.
+            quiet_since, last, deadline = time.monotonic(), -1, time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                total = sum(self.recorder.counts.values()) + self.recorder.duplicates
+                if total != last:
+                    quiet_since, last = time.monotonic(), total
+                elif time.monotonic() - quiet_since > 0.3:
+                    break
+                time.sleep(0.02)
             self.recorder.close()
         if self.executor is not None:
             self._stop_spin = True
@@ -266,6 +292,25 @@ class GraphRun:
             rclpy.try_shutdown(context=self.context)
 
     # -- summary -------------------------------------------------------------------------
+    def published_messages(self) -> dict:
+        """What each node said it published (its last log line, nodes.common
+        .flush_publishers), and the totals per topic; nodes that did not exit cleanly
+        are missing."""
+        import json
+        per_node, total = {}, {}
+        for name in self.procs:
+            try:
+                lines = (self.out / 'logs' / f'{name}.log').read_text().splitlines()
+            except OSError:
+                continue
+            for line in reversed(lines):
+                if line.startswith('published messages: '):
+                    per_node[name] = json.loads(line[len('published messages: '):])
+                    for t, n in per_node[name]['counts'].items():
+                        total[t] = total.get(t, 0) + n
+                    break
+        return {'nodes': per_node, 'total': total} if per_node else {}
+
     def summarise(self, res: Result) -> dict | None:
         from coil_deploy.graph_summary import summary_from_bag
         v = self.scenario.values
@@ -274,10 +319,31 @@ class GraphRun:
                  'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
                  'exit_codes': getattr(self, 'exit_codes', {}),
                  'failure': res.message if res.failed else None,
-                 'lost_nodes': dict(self.lost)}
+                 'lost_nodes': dict(self.lost),
+                 'killed_at_stop': list(getattr(self, 'killed', []))}
+        published = self.published_messages()
+        if published:
+            extra['published_messages'] = published
         if self.recorder is not None:
             extra['recorded_messages'] = dict(self.recorder.counts)
             extra['repeats_dropped'] = self.recorder.duplicates
+            unreported = sorted(set(self.procs) - set(published.get('nodes', {})))
+            if not published:
+                pass                        # the nodes run elsewhere (start_plant)
+            elif not unreported:
+                # reliable topics: every message a node published (re-sends apart) is in
+                # the bag. Not counted when a node did not report (killed: what it had
+                # not yet delivered is gone with it)
+                rec = self.recorder.counts
+                extra['messages_lost'] = {t: n - rec[t] for t, n in published['total'].items()
+                                          if t in rec and n > rec[t]}
+                # more in the bag than the nodes published: another publisher on the topic
+                extra['messages_from_elsewhere'] = {
+                    t: rec[t] - published['total'].get(t, 0) for t in rec
+                    if rec[t] > published['total'].get(t, 0)}
+            else:
+                extra['messages_lost'] = None
+                extra['unreported_nodes'] = unreported
             extra['latency'] = self.monitor.latency_stats()
             return summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
                                     extra)

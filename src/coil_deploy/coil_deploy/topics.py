@@ -20,6 +20,26 @@ CLOCK = 'clock'
 # reliable writer; keep-last drops the oldest unacknowledged samples beyond it.
 DEPTH = {SENSOR: 1000, COMMAND: 1000, LATCHED: 1, STATUS: 1000, CLOCK: 1000}
 DURABLE = (COMMAND, LATCHED)      # transient local
+# Liveliness of node outputs (LIVELY_TOPICS): their writers offer AUTOMATIC liveliness with
+# this lease, so a reader learns within it that a writer's process is gone (kill -9, a
+# crash). The supervisor breaks on a lost controller, the plant stops on a lost
+# supervisor (dead-man's switch). DDS asserts it from its own threads (every 2/3 of the
+# lease in rmw_fastrtps), so a busy Python process does not lose it; a loss is seen
+# 20-50 ms after the last assertion (measured after kill -9).
+LIVELINESS_LEASE_S = 0.03
+# A reader starved of CPU sees a lease missed and regained within ~1 ms (the writer's
+# assertion was queued, measured at start-up here): a loss counts once it lasts this long,
+# and only while that writer's output is due and missing (nodes/safety_supervisor.py).
+LIVELINESS_GRACE_S = 0.02
+# Liveliness losses count after this many control ticks of the run: the first ones are
+# slow (lazy imports, first calls: 0.8 s measured under load) and a lease missed meanwhile
+# is no sign of a lost node (the stall-based watchdog and dead-man are armed from the start)
+ARM_TICKS = 20
+# One watched output per node (lockstep only: in realtime a live node stalls for ~100 ms
+# here anyway, the heartbeat timeout decides, and the leases cost latency: measured p50
+# 1-7 ms without, 3-39 ms with them)
+LIVELY_TOPICS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
+                 '/coil/injection_rate_cmd', '/coil/growth', '/safety/status')
 
 
 @dataclass(frozen=True)

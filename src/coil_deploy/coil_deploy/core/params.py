@@ -182,6 +182,44 @@ SPECS: tuple[ParamSpec, ...] = (
               nodes=('safety_supervisor', 'plant_simulator')),
     ParamSpec('supervisor.enforce_target_limits', True, 'break when the target leaves C_join'
               ' (Eq. 4-24)', kind='bool', nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.sensor_timeout', 0.1, 'break when /fbg/joint_states or '
+              '/fluoro/base_displacement has no sample for longer than this (sim time in '
+              'lockstep, sim and wall time in realtime); must exceed each sensor period',
+              's', low=1e-3, high=60.0, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_bend_jump', 0.2, 'break when a measured bend changes by more '
+              'than this between consecutive FBG samples', 'rad', low=1e-6, high=2 * PI,
+              nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_base_jump', 5e-3, 'break when the measured w changes by more '
+              'than this between consecutive fluoroscopy samples', 'm', low=1e-9, high=1.0,
+              nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_base_displacement', 0.2, 'break when |w| measured exceeds this '
+              '(far outside the procedure); bends are bounded by pi', 'm', low=1e-6,
+              high=10.0, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_torque', 1.0, 'break when a commanded tendon torque exceeds '
+              'this in magnitude', 'N m', low=1e-6, high=1e6, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_base_speed', 0.05, 'break when the commanded |wdot| exceeds '
+              'this', 'm/s', low=1e-9, high=10.0, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.max_injection_rate', 0.05, 'break when the commanded injection '
+              'rate is negative or exceeds this', 'm/s', low=1e-9, high=10.0,
+              nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_rise', 1e-4, 'break when the measured storage function '
+              '(errata 13, catheter part) rises by more than this while the target is fixed',
+              'J', low=1e-12, high=1e3, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_watch', 'lockstep', 'when the storage rule applies: '
+              'lockstep (in realtime the loop delay itself can make V rise: measured here '
+              'at the start of every loaded realtime run), always, off', kind='string',
+              choices=('lockstep', 'always', 'off'), nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_target_tolerance', 1e-6, 'the target counts as fixed for '
+              'the storage watch while q* stays within this of where the watch began',
+              'rad', low=0.0, high=1.0, nodes=('safety_supervisor',)),
+    # Fault injection (plant side): a stand-in for a failing FBG interrogator
+    # (part of the sensor schedule, which every lockstep node shares)
+    ParamSpec('faults.fbg_dropout_start', 0.0, 'time an FBG dropout begins (with '
+              'faults.fbg_dropout_duration > 0); after the first sample', 's', low=0.0,
+              high=3600.0),
+    ParamSpec('faults.fbg_dropout_duration', 0.0, 'length of an FBG dropout: no '
+              '/fbg/joint_states samples are taken in it (0: none)', 's', low=0.0,
+              high=3600.0),
     # Initial state (Table 3-1)
     ParamSpec('initial.joint_angles', [PI / 3.5, PI / 3], 'absolute link angles (q1, q2) at '
               't = 0', 'rad', kind='double_array', length=2, low=-2 * PI, high=2 * PI,
@@ -335,7 +373,8 @@ def coerce(spec: ParamSpec, value: Any, node: str = 'scenario') -> Any:
         return value
     if spec.kind == 'string':
         if not isinstance(value, str):
-            raise ScenarioError(f'{where} = {value!r} has the wrong type: expected a string')
+            raise ScenarioError(f'{where} = {value!r} has the wrong type: expected '
+                                f'{spec.range_text()}')
         if spec.choices and value not in spec.choices:
             raise ScenarioError(f'{where} = {value!r} is not allowed: expected '
                                 f'{spec.range_text()} ({spec.description})')
@@ -346,14 +385,18 @@ def coerce(spec: ParamSpec, value: Any, node: str = 'scenario') -> Any:
                                 f'{spec.range_text()} {spec.unit}')
         n = len(value)
         if spec.length and n != spec.length or (not spec.length and (n < 6 or n % 2)):
-            raise ScenarioError(f'{where} has {n} values: expected {spec.range_text()} '
-                                f'({spec.description})')
+            raise ScenarioError(f'{where} = {list(value)!r} has {n} values: expected '
+                                f'{spec.range_text()} ({spec.description})')
         return [_number(spec, v, where) for v in value]
     if spec.kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f'{where} = {value!r} has the wrong type: expected an integer '
                                 f'in {spec.range_text()}')
-        _check_range(spec, float(value), where)
+        if (spec.low is not None and value < spec.low) or (spec.high is not None
+                                                            and value > spec.high):
+            unit = f' {spec.unit}' if spec.unit else ''      # exact: not {value:g}
+            raise ScenarioError(f'{where} = {value} is out of range: allowed '
+                                f'{spec.range_text()}{unit} ({spec.description})')
         return int(value)
     return _number(spec, value, where)
 
@@ -454,6 +497,20 @@ def check_consistency(scenario: Scenario) -> None:
     n = v['model.contact_plane']
     if math.hypot(n[0], n[1]) < 1e-9:
         raise ScenarioError("parameter 'model.contact_plane' is a zero vector")
+    for sensor in ('fbg', 'fluoro'):
+        period = 1.0 / v[f'sensors.{sensor}_rate'] + v[f'sensors.{sensor}_latency']
+        if v['supervisor.sensor_timeout'] <= period:
+            raise ScenarioError(f"parameter 'supervisor.sensor_timeout' = "
+                                f"{v['supervisor.sensor_timeout']:g} s does not exceed the "
+                                f"sample period plus latency of 'sensors.{sensor}_rate' and "
+                                f"'sensors.{sensor}_latency' ({period:g} s): every sample "
+                                'would count as stale')
+    if v['faults.fbg_dropout_duration'] > 0 and \
+            v['faults.fbg_dropout_start'] < 1.0 / v['sensors.fbg_rate']:
+        raise ScenarioError(f"parameter 'faults.fbg_dropout_start' = "
+                            f"{v['faults.fbg_dropout_start']:g} s is before the second FBG "
+                            f"sample ({1.0 / v['sensors.fbg_rate']:g} s): a stream that never "
+                            'delivered cannot be told stale')
     from coil_deploy.core.constraints import wall_region        # shapely: validity, convexity
     from coil_deploy.core.model import model_from_values
     wall_region(model_from_values(v))

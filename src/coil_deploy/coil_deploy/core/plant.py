@@ -27,18 +27,32 @@ class SensorSchedule:
     period: int
     latency: int
     noise: float
+    gap: tuple[int, int] = (0, 0)     # a dropout: samples of ticks in [gap) are not taken
 
     @classmethod
-    def from_rate(cls, rate: float, latency: float, noise: float, h: float) -> 'SensorSchedule':
+    def from_rate(cls, rate: float, latency: float, noise: float, h: float,
+                  dropout: tuple[float, float] = (0.0, 0.0)) -> 'SensorSchedule':
+        start = int(round(dropout[0] / h))
         return cls(period=max(1, int(round(1.0 / (rate * h)))),
-                   latency=int(round(latency / h)), noise=noise)
+                   latency=int(round(latency / h)), noise=noise,
+                   gap=(start, start + int(round(dropout[1] / h))))
+
+    def takes(self, tick: int) -> bool:
+        """Whether a sample is taken at ``tick``."""
+        return tick % self.period == 0 and not self.gap[0] <= tick < self.gap[1]
 
     def latest_published(self, tick: int) -> int | None:
         """Tick of the newest sample published at or before ``tick`` (None: none yet)."""
         s = tick - self.latency
         if s < 0:
             return None
-        return s - s % self.period
+        s -= s % self.period
+        if self.gap[0] <= s < self.gap[1]:          # in a dropout: the last one before
+            s = self.gap[0] - 1
+            if s < 0:
+                return None
+            s -= s % self.period
+        return s
 
 
 class Sample(NamedTuple):
@@ -95,7 +109,7 @@ class Plant:
         k = self.tick
         out = {}
         for name, sched in (('fbg', self.fbg), ('fluoro', self.fluoro)):
-            if k % sched.period == 0:
+            if sched.takes(k):
                 self._pending[name].append(Sample(k, self._measure(name, sched.noise)))
             q = self._pending[name]
             if q and q[0].tick + sched.latency <= k:
@@ -171,10 +185,15 @@ class Plant:
         return math.isfinite(sum(self.x) + self.w)
 
 
+def fbg_dropout(values: Mapping[str, Any]) -> tuple[float, float]:
+    """(start, duration) of the FBG dropout fault (faults.*), (0, 0): none."""
+    return values['faults.fbg_dropout_start'], values['faults.fbg_dropout_duration']
+
+
 def plant_from_values(values: Mapping[str, Any], model: Model, growth: CoilGrowth) -> Plant:
     h = values['sim.time_step']
     fbg = SensorSchedule.from_rate(values['sensors.fbg_rate'], values['sensors.fbg_latency'],
-                                   values['sensors.fbg_noise'], h)
+                                   values['sensors.fbg_noise'], h, fbg_dropout(values))
     fluoro = SensorSchedule.from_rate(values['sensors.fluoro_rate'],
                                       values['sensors.fluoro_latency'],
                                       values['sensors.fluoro_noise'], h)

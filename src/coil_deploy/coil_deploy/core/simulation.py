@@ -26,7 +26,7 @@ from coil_deploy.core.joint_controller import JointCommand, JointController
 from coil_deploy.core.model import Model, model_from_values
 from coil_deploy.core.params import Scenario, scenario_for_node
 from coil_deploy.core.plant import Plant, plant_from_values
-from coil_deploy.core.supervisor import Supervisor, SupervisorInputs
+from coil_deploy.core.supervisor import SupervisorInputs, supervisor_from_values
 
 
 class Sink(Protocol):
@@ -101,10 +101,8 @@ class NodeSet:
         sv = views['safety_supervisor']
         self.region_sup = FeasibleRegion(self.models['safety_supervisor'],
                                          sv['base.centre_line_cuts'])
-        self.supervisor = Supervisor(
-            self.models['safety_supervisor'], self.region_sup, sv['force.target'],
-            sv['force.max'], sv['supervisor.force_margin'], sv['supervisor.bend_tolerance'],
-            sv['supervisor.break_on_unreachable'], sv['supervisor.enforce_target_limits'])
+        self.supervisor = supervisor_from_values(sv, self.models['safety_supervisor'],
+                                                 self.region_sup)
         self.views = views
 
 
@@ -151,12 +149,18 @@ def run(scenario: Scenario, sink: Sink | None = None,
     k = 0
     while True:
         sensed = plant.sense()
+        # The supervisor checks every sample on arrival (its node does the same); a break
+        # decided here is stamped with the next control tick, whose verdict carries it.
+        t_next = -(-k // P) * P * h
         if 'fbg' in sensed:
             last_fbg = sensed['fbg']
+            sup.sensor_sample('/fbg/joint_states', last_fbg.tick * h, last_fbg.values, t_next)
             if emit:
                 emit('fbg', last_fbg.tick, last_fbg.values)
         if 'fluoro' in sensed:
             last_fluoro = sensed['fluoro']
+            sup.sensor_sample('/fluoro/base_displacement', last_fluoro.tick * h,
+                              last_fluoro.values, t_next)
             if emit:
                 emit('fluoro', last_fluoro.tick, last_fluoro.values)
         if k % P == 0:
@@ -186,6 +190,7 @@ def run(scenario: Scenario, sink: Sink | None = None,
                 sin = SupervisorInputs(t=t, bends=bends, w=w_meas, t_c=t_c_ctrl,
                                        force_estimate=prev_joint.force_estimate
                                        if prev_joint else 0.0, commands=prev_commands)
+                sup.stale(t, t)                  # sim time: the newest sample's stamp
                 status = sup.update(sin)
             else:
                 jc, bc, status = prev_joint, BaseCommand(0.0, math.nan, 0), sup.state

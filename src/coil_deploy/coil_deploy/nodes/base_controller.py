@@ -15,7 +15,8 @@ from coil_deploy.core.constraints import FeasibleRegion, beta_star
 from coil_deploy.core.model import model_from_values
 from coil_deploy.core.simulation import REGION_PERIOD_S, max_growth_rate
 from coil_deploy.growth_source import profile_for_node
-from coil_deploy.nodes.common import (TickInputs, finite, joint_values, run_node, subscribe,
+from coil_deploy.nodes.common import (Plausible, TickInputs, finite, joint_values,
+                                      plausible_w, run_node, subscribe,
                                       topic_qos, vector_values)
 from coil_deploy.topics import BASE_JOINT
 from coil_deploy.nodes.control_node import ControlNode
@@ -52,6 +53,7 @@ class BaseControllerNode(ControlNode):
         self.region_every = max(1, int(round(REGION_PERIOD_S / (self.P * self.sched.h))))
         self.backend = RclpyBackend()
         self.last_wdot = 0.0
+        self.good_w = Plausible(plausible_w)
         self.count = 0
 
     def _on_fluoro(self, data: bytes) -> None:
@@ -98,6 +100,11 @@ class BaseControllerNode(ControlNode):
                              bool(self.broken_before(0)), self.count)
 
     def _control(self, ns: int, t: float, w: float, target, broken: bool, n: int) -> list:
+        w = self.good_w(w)
+        if target is not None and not finite(*target):
+            target = None                       # a non-finite target is no target
+        if w is None:                           # nothing plausible yet: stand still
+            return [(self.pub_wdot, wire.base_velocity(ns, 0.0))]
         bc = self.core.update(t, w, target, broken)
         wdot = bc.wdot if finite(bc.wdot) else self.last_wdot
         if not broken and finite(bc.wdot):

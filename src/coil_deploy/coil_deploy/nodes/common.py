@@ -8,6 +8,7 @@ bad value refuses to start with a message naming node, parameter, value and rang
 from __future__ import annotations
 
 import math
+import os
 import sys
 from typing import Any, Callable
 
@@ -17,11 +18,13 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
                               ParameterException)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.duration import Duration
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
 
 from coil_deploy.core.params import SPECS, ScenarioError, check_consistency, coerce, specs_for
 from coil_deploy.core.params import Scenario
-from coil_deploy.topics import BY_NAME, DEPTH, DURABLE
+from coil_deploy.topics import BY_NAME, DEPTH, DURABLE, LIVELINESS_LEASE_S, LIVELY_TOPICS
 
 EXIT_INVALID = 2
 
@@ -35,8 +38,18 @@ def qos(role: str) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
+# The time mode of this process's node (declare_mode): leases only in lockstep
+_REALTIME = False
+
+
 def topic_qos(name: str) -> QoSProfile:
-    return qos(BY_NAME[name].role)
+    """A topic's QoS: its role's, plus, for the watched node outputs in lockstep, an
+    AUTOMATIC liveliness lease (topics.LIVELINESS_LEASE_S) on both ends."""
+    profile = qos(BY_NAME[name].role)
+    if name in LIVELY_TOPICS and not _REALTIME:
+        profile.liveliness = LivelinessPolicy.AUTOMATIC
+        profile.liveliness_lease_duration = Duration(seconds=LIVELINESS_LEASE_S)
+    return profile
 
 
 def _descriptor(spec) -> ParameterDescriptor:
@@ -88,11 +101,13 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict[str, Any]:
 
 def declare_mode(node: Node) -> bool:
     """The time mode: realtime (wall clock) or lockstep (the default)."""
-    return bool(node.declare_parameter(
+    global _REALTIME
+    _REALTIME = bool(node.declare_parameter(
         'realtime', False, ParameterDescriptor(
             description='true: wall-clock rates, commands held between arrivals; false: '
                         'lockstep on the plant\'s /clock (deterministic)',
             read_only=True)).value)
+    return _REALTIME
 
 
 def stamp_ns(msg) -> int:
@@ -130,6 +145,32 @@ def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+# A controller never computes from a sample that cannot be a measurement (the supervisor
+# breaks on it, core.sensor_checks): it holds the last plausible one instead, so its
+# outputs stay finite and bounded. The limits are physical, not tuning: a relative bend
+# beyond pi, a base displacement beyond the 1 m the scenario range allows.
+def plausible_bends(bends) -> bool:
+    return len(bends) == 2 and all(math.isfinite(b) and abs(b) <= math.pi for b in bends)
+
+
+def plausible_w(w: float) -> bool:
+    return math.isfinite(w) and abs(w) <= 1.0
+
+
+class Plausible:
+    """The last plausible value of one input, and what was refused last."""
+
+    def __init__(self, check) -> None:
+        self.check, self.value, self.refused = check, None, None
+
+    def __call__(self, value):
+        if self.check(value):
+            self.value, self.refused = value, None
+            return value
+        self.refused = value
+        return self.value
+
+
 def make_executor():
     """rclpy's EventsExecutor (about half the latency and CPU of the single-threaded one
     here); COIL_DEPLOY_EXECUTOR=single selects SingleThreadedExecutor."""
@@ -147,10 +188,50 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
     # rclpy's own handler shuts the context down on SIGINT/SIGTERM, which ends the spin
     # loop; Python's default KeyboardInterrupt on top of it would land inside whatever
     # callback runs at that moment (a 10 ms watchdog timer) and be logged as FATAL.
-    import signal
-    signal.signal(signal.SIGINT, lambda *_: None)
-    rclpy.init(args=args)
+    stop = _stop_on_signals()
+    # Every --params-file of the --ros-args sections, checked before rcl reads it: rcl
+    # would raise an RCLError traceback for a missing or unparsable file.
+    argv = list(sys.argv if args is None else args)
+    in_ros, files = False, []
+    for i, arg in enumerate(argv):
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg == '--params-file' and i + 1 < len(argv):
+            files.append(argv[i + 1])
+    import yaml
+    for path in files:
+        problem = None
+        try:
+            with open(path, encoding='utf-8') as f:
+                tree = yaml.safe_load(f)
+            if tree is not None and not isinstance(tree, dict):     # empty: rcl takes it
+                problem = "cannot be read: expected a mapping of node names to 'ros__parameters'"
+        except FileNotFoundError:
+            problem = 'does not exist'
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, 'problem_mark', None)
+            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+            what = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+            problem = f'cannot be read: not valid YAML{where}: {what}'
+        except (OSError, UnicodeDecodeError) as exc:
+            problem = f'cannot be read: {exc}'
+        if problem:
+            print(f"{name}: refusing to start: parameter file '{path}' {problem}",
+                  file=sys.stderr, flush=True)
+            return EXIT_INVALID
+    try:
+        # rclpy's handlers would shut the context down at once, losing what is still
+        # unacknowledged; ours end the spin loop, then flush_publishers() runs
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy.impl.implementation_singleton.rclpy_implementation.RCLError as exc:
+        print(f'{name}: refusing to start: {exc}', file=sys.stderr, flush=True)
+        return EXIT_INVALID
     node = None
+    stopped = False
+    counts = count_publications()
     try:
         try:
             node = factory()
@@ -165,28 +246,143 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
         try:
             # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 in a process's main
             # thread neither delivers across processes nor returns on SIGINT (measured).
-            while rclpy.ok():
+            while rclpy.ok() and not stop.is_set():
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             executor.shutdown()
+        flush_publishers(node, counts)
+        stopped = True
         return 0
     finally:
         if node is not None:
             on_exit = getattr(node, 'on_shutdown', None)
             if on_exit:
                 on_exit()
-            node.destroy_node()
-        rclpy.try_shutdown()
+
+        def teardown():
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        if not stopped:
+            teardown()
+        else:
+            # Everything is delivered: tear DDS down (so other participants learn at once
+            # that this one left) but at most 3 s - destroy_node hung past the
+            # orchestrator's 20 s stop timeout once in ~50 runs here - then leave without
+            # the interpreter's own finalisation (1.8 s of DDS destructors).
+            import threading
+            worker = threading.Thread(target=teardown, daemon=True)
+            worker.start()
+            worker.join(3.0)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)
 
 
-def subscribe(node: Node, topic: str, callback) -> None:
+def _stop_on_signals():
+    """SIGINT and SIGTERM set an event that ends the spin loop (between callbacks, never
+    inside one)."""
+    import signal
+    import threading
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+class PublicationCounts(dict):
+    """Messages a node published, per topic; re-sends (stall recovery) apart, because
+    the recorder keeps one copy of a repeated message."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.repeats: dict[str, int] = {}
+        self.repeating = False
+
+
+def count_publications() -> PublicationCounts:
+    """Count every publish of every publisher this process creates from now on (before
+    the node is built: a node publishes in its __init__ too)."""
+    counts = PublicationCounts()
+    create = Node.create_publisher
+
+    def create_publisher(self, *args, **kwargs):
+        pub = create(self, *args, **kwargs)
+        topic, publish = pub.topic_name, pub.publish
+
+        def counted(msg):
+            publish(msg)
+            book = counts.repeats if counts.repeating else counts
+            book[topic] = book.get(topic, 0) + 1
+        pub.publish = counted
+        return pub
+    Node.create_publisher = create_publisher
+    global _COUNTS
+    _COUNTS = counts
+    return counts
+
+
+_COUNTS: PublicationCounts | None = None
+
+
+class repeating:
+    """``with repeating(node):`` publications inside are counted as re-sends."""
+
+    def __init__(self, node: Node) -> None:
+        self.counts = _COUNTS
+
+    def __enter__(self):
+        if self.counts is not None:
+            self.counts.repeating = True
+
+    def __exit__(self, *exc):
+        if self.counts is not None:
+            self.counts.repeating = False
+
+
+def flush_publishers(node: Node, counts: PublicationCounts, timeout: float = 2.0) -> None:
+    """Before exiting: wait until every reliable reader (the recorder) has acknowledged
+    what was published, so a stopped run loses nothing; then say what was published
+    (one JSON line, which tests compare with the bag)."""
+    import json
+    import time
+    from rclpy.duration import Duration
+    unacked = []
+    deadline = time.monotonic() + timeout      # shared: a reader that left never acks
+    for pub in node.publishers:
+        try:
+            left = max(0.01, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                unacked.append(pub.topic_name)
+        except Exception:                       # context already gone: nothing to wait for
+            unacked.append(pub.topic_name)
+    print('published messages: ' + json.dumps({'counts': dict(counts),
+                                                'repeats': counts.repeats,
+                                                'unacknowledged': sorted(set(unacked))},
+                                               sort_keys=True), flush=True)
+
+
+def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     """Subscribe with the topic's type and QoS, taking the wire bytes (raw): the node
-    decodes the few fields it needs (cdr.read_*), cheaper than rclpy message objects."""
+    decodes the few fields it needs (cdr.read_*), cheaper than rclpy message objects.
+    ``on_liveliness(topic, event)``: called when a writer's liveliness changes."""
     from coil_deploy.nodes.recorder import message_class
+    kwargs = {}
+    if on_liveliness is not None:
+        import time
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        kwargs['event_callbacks'] = SubscriptionEventCallbacks(
+            liveliness=lambda event: on_liveliness(topic, event))
+        arrivals = node.__dict__.setdefault('last_arrival', {})   # topic -> monotonic
+        inner = callback
+
+        def callback(data, _inner=inner):
+            arrivals[topic] = time.monotonic()
+            _inner(data)
     node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
-                             topic_qos(topic), raw=True)
+                             topic_qos(topic), raw=True, **kwargs)
 
 
 def joint_values(data: bytes, names: tuple[str, ...], field: int = 2) -> tuple[int, tuple]:

@@ -23,7 +23,8 @@ from std_msgs.msg import Bool
 
 from coil_deploy import wire
 from coil_deploy.nodes.common import (TickInputs, declare_mode, declare_scenario_parameters,
-                                      stamp_ns, status_broken, subscribe, tick_of, topic_qos)
+                                      repeating, stamp_ns, status_broken, subscribe, tick_of,
+                                      topic_qos)
 from coil_deploy.nodes.lockstep import Schedule
 
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -53,6 +54,7 @@ class ControlNode(Node):
         self.post_break_ticks = int(round(self.values['sim.post_break_duration'] / h))
         self.break_tick = None
         self.done: dict[int, list] = {}
+        self._early_diagnostics: list = []
         self.diag_every = max(1, int(round(DIAGNOSTICS_PERIOD_S / (self.P * self.sched.h))))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               topic_qos('/diagnostics'))
@@ -92,6 +94,8 @@ class ControlNode(Node):
         ns, broken = status_broken(data)
         k = tick_of(ns, self.h_ns)
         self.status.put(k, broken)
+        while self._early_diagnostics:
+            self.pub_diag.publish(self._early_diagnostics.pop(0))
         if broken and self.break_tick is None:
             self.break_tick = k            # the run ends post_break_duration later
             self.end_tick = min(self.end_tick, self._ceil(k + self.post_break_ticks))
@@ -116,9 +120,10 @@ class ControlNode(Node):
         if self.next_tick > self.end_tick:
             return
         k = self.next_tick
-        for tick in (k - 2 * self.P, k - self.P):
-            if tick in self.done:
-                self._publish(self.done[tick])
+        with repeating(self):
+            for tick in (k - 2 * self.P, k - self.P):
+                if tick in self.done:
+                    self._publish(self.done[tick])
         missing = self.missing(k)
         if missing:
             self.get_logger().warning(f'lockstep: tick {k} waiting for: ' + ', '.join(missing))
@@ -141,6 +146,12 @@ class ControlNode(Node):
         if not self.context.ok():           # a callback after shutdown began
             return
         for pub, data in outputs:
+            if pub is self.pub_diag and self.status.latest_tick is None:
+                # before the procedure starts (a node that runs ahead computes tick 0 at
+                # start-up) a volatile /diagnostics message may reach no reader yet: it
+                # goes out with the first verdict, when the graph is connected
+                self._early_diagnostics.append(data)
+                continue
             pub.publish(data)
 
     def realtime_input(self) -> None:

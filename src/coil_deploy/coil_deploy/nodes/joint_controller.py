@@ -16,7 +16,8 @@ from coil_deploy.core.joint_controller import JointController, stiffness_check
 from coil_deploy.core.kinematics import inverse_kinematics
 from coil_deploy.core.joint_controller import target_tip
 from coil_deploy.core.model import model_from_values
-from coil_deploy.nodes.common import (TickInputs, finite, joint_values, run_node, subscribe,
+from coil_deploy.nodes.common import (Plausible, TickInputs, finite, joint_values,
+                                      plausible_bends, plausible_w, run_node, subscribe,
                                       topic_qos)
 from coil_deploy.nodes.control_node import ControlNode
 from coil_deploy.ros_shapes import RclpyBackend, target_markers
@@ -53,6 +54,7 @@ class JointControllerNode(ControlNode):
         self.marker_every = max(1, int(round(MARKER_PERIOD_S / (self.P * self.sched.h))))
         self.backend = RclpyBackend()
         self.last_tau = (0.0, 0.0)
+        self.good_bends, self.good_w = Plausible(plausible_bends), Plausible(plausible_w)
         self.count = 0
         self.last_level = 0
         # Start-up check of errata 12: K + dg/dq positive definite at the first target
@@ -112,6 +114,9 @@ class JointControllerNode(ControlNode):
                  n: int) -> list:
         """One control step; n counts control ticks (for the periodic outputs)."""
         m = self.model
+        bends, w = self.good_bends(bends), self.good_w(w)
+        if bends is None or w is None:          # nothing plausible yet: hold
+            return [(self.pub_tau, wire.torque(ns, *self.last_tau))]
         q1 = m.q0 + bends[0]
         jc = self.core.update(q1, q1 + bends[1], w, t_c, broken)
         out = []
@@ -120,6 +125,10 @@ class JointControllerNode(ControlNode):
             level, text = 0, 'ok'
         else:
             level, text = 2, f'non-finite torque {jc.tau} refused; holding {self.last_tau}'
+        refused = self.good_bends.refused or self.good_w.refused
+        if refused is not None:
+            level, text = 2, (f'implausible sensor sample {refused} ignored: the last '
+                              'plausible one held')
         if jc.ik is not None and not jc.ik.reachable:
             level, text = 2, (f'target unreachable by {jc.ik.distance * 1e3:.2f} mm: '
                               'nearest reachable configuration used')

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from coil_deploy.core.plant import SensorSchedule
+from coil_deploy.core.plant import SensorSchedule, fbg_dropout
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class Schedule:
         h = v['sim.time_step']
         return cls(h=h, period=int(round(1.0 / (v['control.rate'] * h))),
                    fbg=SensorSchedule.from_rate(v['sensors.fbg_rate'], v['sensors.fbg_latency'],
-                                                0.0, h),
+                                                0.0, h, fbg_dropout(v)),
                    fluoro=SensorSchedule.from_rate(v['sensors.fluoro_rate'],
                                                    v['sensors.fluoro_latency'], 0.0, h))
 

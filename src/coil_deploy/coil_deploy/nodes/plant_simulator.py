@@ -30,9 +30,10 @@ from coil_deploy.core.model import model_from_values
 from coil_deploy.core.plant import plant_from_values
 from coil_deploy.growth_source import profile_for_node
 from coil_deploy.nodes.common import (TickInputs, declare_mode, declare_scenario_parameters,
-                                      joint_values, qos, run_node, status_broken,
+                                      joint_values, qos, repeating, run_node, status_broken,
                                       subscribe, tick_of, topic_qos, vector_values)
-from coil_deploy.topics import FBG_JOINTS, RECORDER_PROGRESS
+from coil_deploy.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
+                                LIVELINESS_LEASE_S, RECORDER_PROGRESS)
 from coil_deploy.nodes.lockstep import Schedule
 from coil_deploy.ros_shapes import RclpyBackend, markers_from_plant
 
@@ -69,7 +70,12 @@ class PlantSimulator(Node):
         subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
         subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
         subscribe(self, '/coil/injection_rate_cmd', self._on_injection)
-        subscribe(self, '/safety/status', self._on_status)
+        # the dead-man's switch: the supervisor's verdicts carry a liveliness lease
+        subscribe(self, '/safety/status', self._on_status, self._on_supervisor_liveliness)
+        self.supervisor_alive = False
+        self.supervisor_lost_lease: float | None = None     # since when
+        self.flaps = 0                      # leases missed and regained
+        self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
         self.recorded_tick = -1
         if self.recorder_lag and not self.realtime:
@@ -98,7 +104,7 @@ class PlantSimulator(Node):
             self.create_timer(0.001, self._realtime_step, clock=steady)
         else:
             self.create_timer(1.0, self._resend_if_stalled, clock=steady)
-            self.create_timer(0.01, self._watch, clock=steady)
+            self.create_timer(0.005, self._watch, clock=steady)
         self.get_logger().info(f'ready ({"realtime" if self.realtime else "lockstep"}), '
                                f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
 
@@ -151,6 +157,60 @@ class PlantSimulator(Node):
         self._trace('status')
         self._on_input()
 
+    def _on_supervisor_liveliness(self, topic: str, event) -> None:
+        """The supervisor's process is gone (no writer of /safety/status alive): stop
+        injection and base motion at once (dead-man's switch)."""
+        if event.alive_count > 0:
+            if self.supervisor_lost_lease is not None:
+                self.flaps += 1
+                if self.flaps == 1:
+                    self.get_logger().warning('/safety/status: writer alive again after a '
+                                              'liveliness loss (a lease missed under load, '
+                                              'not the supervisor; counted, not logged again)')
+            self.supervisor_alive, self.supervisor_lost_lease = True, None
+            return
+        if not self.supervisor_alive or event.not_alive_count_change <= 0:
+            return
+        self.supervisor_alive, self.supervisor_lost_lease = False, time.monotonic()
+
+    def _check_supervisor(self) -> None:
+        """The supervisor's writer has lost liveliness and its verdict is due and missing
+        (lockstep: the verdict of the waiting tick; realtime: none for two control periods):
+        it is gone. (A lease missed under load alone, the verdict still coming, is not.)"""
+        if self.supervisor_lost_lease is None or not self.started or self.finished \
+                or (self.status.latest_tick or 0) < ARM_TICKS * self.P:
+            return          # armed once the run is under way (first ticks are slow)
+        now = time.monotonic()
+        if now - self.supervisor_lost_lease < LIVELINESS_GRACE_S:
+            return          # a missed lease seen by a starved reader lasts ~1 ms
+        since = now - self.last_arrival.get('/safety/status', now)
+        if self.realtime:               # a live node can stall ~100 ms here (as the supervisor)
+            due = since > self.heartbeat_timeout
+        else:
+            k = self.plant.tick
+            due = ((k % self.P == 0 and self.status.get(k) is None
+                    and since > LIVELINESS_LEASE_S)
+                   or now - self.supervisor_lost_lease > 3.0 * LIVELINESS_LEASE_S)
+        if due:
+            self._deadman(f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} '
+                          f'ms), {since * 1e3:.0f} ms after its last message')
+
+    def _deadman(self, how: str) -> None:
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        k = self.plant.tick
+        was = self.plant.stopped
+        self.plant.stop()               # dead-man switch: the supervisor is silent
+        self.deadman_reason = (f'supervisor_lost: no /safety/status after t = '
+                               f'{k * self.sched.h:.3f} s: {how}: injection and base motion '
+                               'stopped by the plant')
+        self.get_logger().error(self.deadman_reason)
+        if self.realtime:
+            if not was:
+                self.end_tick = min(self.end_tick, k + self.post_break)
+        else:
+            self._finish()          # lockstep cannot go on without verdicts
+
     def _on_break(self, msg: Bool) -> None:
         if msg.data and self.realtime:
             self.plant.stop()
@@ -181,6 +241,10 @@ class PlantSimulator(Node):
         if self.recorder_lag and k - self.recorded_tick > self.recorder_lag:
             return                          # let the recorder catch up: nothing is lost
         got = [self.torque.get(k), self.wdot.get(k), self.injection.get(k), self.status.get(k)]
+        if got[3] is True and not self.plant.stopped:
+            # the break: injection and base motion stop now, whatever else is missing
+            self.plant.stop()
+            self.end_tick = min(self.end_tick, k + self.post_break)
         if any(g is None for g in got):
             if not self._hold_allowed(k, got):
                 return
@@ -206,13 +270,20 @@ class PlantSimulator(Node):
 
     def _hold_allowed(self, k: int, got) -> bool:
         """Commands may be held at tick k once the supervisor has broken (its verdict of k
-        says so) and the missing ones have been awaited for the heartbeat timeout."""
+        says so) and the missing ones have been awaited for two liveliness leases (a live
+        node's command arrives within milliseconds)."""
         if got[3] is not True:
             return False
+        missing = {i for i, g in enumerate(got[:3]) if g is None}
+        if missing <= self.held:
+            return True                 # held before: that node is gone, do not wait again
         if self._wait_tick != k:
             self._wait_tick, self._wait_wall = k, time.monotonic()
             return False
-        return time.monotonic() - self._wait_wall > self.heartbeat_timeout
+        if time.monotonic() - self._wait_wall > 2.0 * LIVELINESS_LEASE_S:
+            self.held |= missing
+            return True
+        return False
 
     def _watch(self) -> None:
         """Steady 10 ms check in lockstep: re-try a held tick; the dead-man switch."""
@@ -222,20 +293,19 @@ class PlantSimulator(Node):
         self._on_input()
         if self.finished or self.plant.tick != k:
             return
+        self._check_supervisor()
+        if self.finished:
+            return
         if self._wait_tick != k:
             self._wait_tick, self._wait_wall = k, time.monotonic()
         # 2 x the timeout: the supervisor's own watchdog (one timeout) must be able to
         # name a lost node before the plant concludes that the supervisor itself is gone
         # armed once the supervisor has spoken: lost means it was there and went silent
+        # A supervisor alive but silent (hung): 2 x the timeout, so that its own watchdog
+        # (one timeout) can name a lost node before the plant concludes it is gone itself
         if self.status.get(k) is None and self.status.latest_tick is not None and \
                 time.monotonic() - self._wait_wall > 2.0 * self.heartbeat_timeout:
-            self.plant.stop()           # dead-man switch: the supervisor is silent
-            self.deadman_reason = (f'supervisor_lost: no /safety/status for t = '
-                                   f'{k * self.sched.h:.3f} s within '
-                                   f'{2e3 * self.heartbeat_timeout:.0f} ms: injection and '
-                                   'base motion stopped by the plant')
-            self.get_logger().error(self.deadman_reason)
-            self._finish()
+            self._deadman(f'none within {2e3 * self.heartbeat_timeout:.0f} ms')
 
     def _apply(self, k: int, tau, wdot, inj, broken) -> None:
         self.plant.command(tau=tau, wdot=wdot, injection=inj)
@@ -258,7 +328,7 @@ class PlantSimulator(Node):
         if k % self.P == 0:
             self._last_sent = []
         sent = self._last_sent
-        if 'fbg' in sensed:
+        if 'fbg' in sensed:             # (none in an FBG dropout: the schedule skips them)
             s = sensed['fbg']
             sent.append(('/fbg/joint_states', wire.fbg(self._ns(s.tick), *s.values)))
             self.pub['/fbg/joint_states'].publish(sent[-1][1])
@@ -302,10 +372,13 @@ class PlantSimulator(Node):
             missing = [n for n, s in (('torque', self.torque), ('wdot', self.wdot),
                                       ('injection', self.injection), ('status', self.status))
                        if s.get(k) is None]
-            self.get_logger().warning(f'lockstep waiting at tick {k} for {missing}: '
+            behind = (f', recorder at tick {self.recorded_tick}' if self.recorder_lag and
+                      k - self.recorded_tick > self.recorder_lag else '')
+            self.get_logger().warning(f'lockstep waiting at tick {k} for {missing}{behind}: '
                                       'repeating its sensor samples and /clock')
-            for topic, data in self._last_sent:
-                self.pub[topic].publish(data)
+            with repeating(self):
+                for topic, data in self._last_sent:
+                    self.pub[topic].publish(data)
             self._last_progress = time.monotonic()
 
     def _finish(self) -> None:
@@ -355,12 +428,13 @@ class PlantSimulator(Node):
             self.plant.command(wdot=self.wdot.latest())
         if self.injection.latest() is not None:
             self.plant.command(injection=self.injection.latest())
+        self._check_supervisor()
         st = self.status.latest()
         silent = (self.last_status_wall is not None
                   and time.monotonic() - self.last_status_wall > self.heartbeat_timeout)
-        if (st or silent) and not self.plant.stopped:
-            if silent and not st:
-                self.get_logger().error('supervisor silent: dead-man stop of injection and base')
+        if silent and not self.plant.stopped:
+            self._deadman(f'none within {1e3 * self.heartbeat_timeout:.0f} ms')
+        if st and not self.plant.stopped:
             self.plant.stop()
             self.end_tick = min(self.end_tick, self.plant.tick + self.post_break)
         self.steps += 1

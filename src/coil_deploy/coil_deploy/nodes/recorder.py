@@ -54,7 +54,7 @@ class Recorder(Node):
         for topic in topics:
             # Keep-all on the reader: a recorder that stalls for a moment (a chunk written
             # to disk, the GIL) must queue, not drop, what reliable writers delivered.
-            profile = qos(topic.role)
+            profile = qos(topic.role)          # no lease requested: accepts any writer
             profile.history = HistoryPolicy.KEEP_ALL
             self.create_subscription(message_class(topic.type), topic.name,
                                      self._writer_for(topic.name), profile, raw=True)

@@ -1,0 +1,47 @@
+#!/usr/bin/env python3
+"""Tabulate the fault-detection latencies test/test_faults.py measured (make faults).
+
+    python bench/fault_table.py runs/faults/measurements.jsonl --out runs/faults/latency.json
+
+Prints a Markdown table (fault, runs, median and worst latency in ms) for the README and
+writes the same numbers as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('measurements', type=Path, help='JSON lines written by the tests')
+    ap.add_argument('--out', type=Path, help='JSON summary to write')
+    args = ap.parse_args(argv)
+    by_fault: dict[str, list[dict]] = {}
+    for line in args.measurements.read_text().splitlines():
+        if line.strip():
+            m = json.loads(line)
+            by_fault.setdefault(m['fault'], []).append(m)
+    table = {}
+    print('| fault | runs | median latency [ms] | worst [ms] | messages lost |')
+    print('|---|---|---|---|---|')
+    for fault, ms in by_fault.items():
+        lat = [m['latency_ms'] for m in ms]
+        lost = sum(m.get('lost', 0) for m in ms)
+        table[fault] = {'runs': len(ms), 'median_ms': statistics.median(lat),
+                        'worst_ms': max(lat), 'messages_lost': lost,
+                        'note': ms[0].get('note', '')}
+        print(f'| {fault} | {len(ms)} | {statistics.median(lat):.0f} | {max(lat):.0f} | '
+              f'{lost} |')
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(table, indent=2) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,115 @@
+"""Plausibility of a sensor stream, sample by sample: the supervisor's input guard.
+
+Every sample of /fbg/joint_states and /fluoro/base_displacement is checked on arrival,
+whoever published it, before any control law uses it: finite values, values inside
+physics, no jump larger than a limit between consecutive samples, stamps that move
+forward (a stale or repeated stamp means an old or duplicated measurement), no more
+samples than the sensor's rate allows (a burst), and no gap longer than a timeout (a
+stale stream). Each failure is a reason with a stable code word, as in core.supervisor.
+ROS-free: times are plain seconds, values plain floats.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+# A re-sent sample (same stamp, same values: the plant repeats a tick's samples when the
+# lockstep stalls) is harmless; more copies than this of one sample are a burst.
+MAX_REPEATS = 3
+
+
+@dataclass(frozen=True)
+class StreamLimits:
+    """What a plausible stream looks like (thresholds are validated parameters)."""
+
+    topic: str
+    names: tuple[str, ...]          # value names, for the reason text
+    bound: float                    # |value| <= bound (physics)
+    max_jump: float                 # |value - previous| <= max_jump per sample
+    min_interval: float             # s: consecutive stamps at least this far apart
+    timeout: float                  # s: longest gap between samples
+
+
+class SensorStream:
+    """The history one stream's checks need: the previous sample and its arrival."""
+
+    def __init__(self, limits: StreamLimits) -> None:
+        self.limits = limits
+        self.stamp: float | None = None
+        self.values: tuple[float, ...] | None = None
+        self.arrival: float | None = None
+        self.repeats = 0
+        self.samples = 0
+
+    def sample(self, stamp: float, values: Sequence[float],
+               arrival: float | None = None) -> str | None:
+        """Check one sample (stamp in s, values) and keep it; the reason it is implausible,
+        or None. ``arrival``: receive time on the clock used by ``stale`` (wall time in
+        realtime), recorded for the staleness check."""
+        lim, values = self.limits, tuple(values)
+        if self.stamp is not None and stamp == self.stamp and values == self.values:
+            self.repeats += 1
+            if self.repeats > MAX_REPEATS:
+                return (f'sensor_burst: {lim.topic} repeated the sample stamped '
+                        f'{stamp:.4f} s {self.repeats} times (more than {MAX_REPEATS})')
+            return None
+        reason = self._check(stamp, values)
+        self.stamp, self.values, self.repeats = stamp, values, 0
+        self.arrival = arrival if arrival is not None else stamp
+        self.samples += 1
+        return reason
+
+    def _check(self, stamp: float, values: tuple[float, ...]) -> str | None:
+        lim = self.limits
+        for name, v in zip(lim.names, values):
+            if not math.isfinite(v):
+                return f'non_finite_input: {lim.topic} {name} = {v}'
+        if len(values) < len(lim.names):
+            return (f'non_finite_input: {lim.topic} carries {len(values)} values, '
+                    f'{len(lim.names)} expected ({", ".join(lim.names)})')
+        if not math.isfinite(stamp) or stamp < 0.0:
+            return f'stale_stamp: {lim.topic} sample has an invalid stamp {stamp}'
+        for name, v in zip(lim.names, values):
+            if abs(v) > lim.bound:
+                return (f'sensor_out_of_range: {lim.topic} {name} = {v:.5g} outside '
+                        f'[-{lim.bound:.5g}, {lim.bound:.5g}]')
+        if self.stamp is None:
+            return None
+        if stamp <= self.stamp:
+            return (f'stale_stamp: {lim.topic} sample stamped {stamp:.4f} s is not newer '
+                    f'than the previous one ({self.stamp:.4f} s)')
+        if stamp - self.stamp < lim.min_interval:
+            return (f'sensor_burst: {lim.topic} samples {1e3 * (stamp - self.stamp):.3f} ms '
+                    f'apart, faster than the sensor rate allows (>= '
+                    f'{1e3 * lim.min_interval:.3f} ms)')
+        for name, v, p in zip(lim.names, values, self.values):
+            if abs(v - p) > lim.max_jump:
+                return (f'sensor_jump: {lim.topic} {name} jumped by {abs(v - p):.5g} '
+                        f'between samples (limit {lim.max_jump:.5g})')
+        return None
+
+    def stale(self, now: float, clock: str = 'sim time') -> str | None:
+        """No sample for longer than the timeout at ``now`` (same clock as the arrivals);
+        a stream that never delivered is not stale yet (start-up)."""
+        if self.arrival is None:
+            return None
+        gap = now - self.arrival
+        if gap > self.limits.timeout + 1e-9:        # (1e-9: times are sums of steps)
+            return (f'sensor_stale: no {self.limits.topic} sample for {gap:.3f} s '
+                    f'({clock}; limit {self.limits.timeout:.3f} s)')
+        return None
+
+
+def limits_from_values(values, topic: str) -> StreamLimits:
+    """The limits of /fbg/joint_states or /fluoro/base_displacement from the parameters."""
+    v = values
+    if topic == '/fbg/joint_states':
+        return StreamLimits(topic, ('dq1', 'dq2'), math.pi, v['supervisor.max_bend_jump'],
+                            0.5 / v['sensors.fbg_rate'], v['supervisor.sensor_timeout'])
+    if topic == '/fluoro/base_displacement':
+        return StreamLimits(topic, ('w',), v['supervisor.max_base_displacement'],
+                            v['supervisor.max_base_jump'], 0.5 / v['sensors.fluoro_rate'],
+                            v['supervisor.sensor_timeout'])
+    raise ValueError(f'no sensor limits for {topic}')

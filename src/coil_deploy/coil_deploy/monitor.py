@@ -35,6 +35,7 @@ class Monitor(Node):
         else:                       # progress only: /clock at 10 Hz would do, keep cheap
             self.create_subscription(Clock, '/clock', self._on_clock, topic_qos('/clock'))
         self.start_client = self.create_client(Trigger, '/plant/start')
+        self.stop_client = self.create_client(Trigger, '/plant/stop')
 
     def _on_clock(self, msg: Clock) -> None:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
@@ -63,8 +64,16 @@ class Monitor(Node):
     def break_info(self) -> dict | None:
         return self.break_record
 
+    def stop_plant(self, timeout: float = 5.0) -> bool:
+        """Ask the plant to end the procedure now (an interrupted run): it stops injection
+        and base motion and reports its final tick, so the recorder can be drained."""
+        return self._call(self.stop_client, timeout)
+
     def start_plant(self, timeout: float = 10.0) -> bool:
-        future = self.start_client.call_async(Trigger.Request())
+        return self._call(self.start_client, timeout)
+
+    def _call(self, client, timeout: float) -> bool:
+        future = client.call_async(Trigger.Request())
         done = threading.Event()
         future.add_done_callback(lambda f: done.set())
         if not done.wait(timeout):

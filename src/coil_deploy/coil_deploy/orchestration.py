@@ -234,6 +234,11 @@ class GraphRun:
         finally:
             progress.done()
         res.wall_time = time.monotonic() - t_start
+        if interrupted.is_set() and not self.monitor.finished.is_set():
+            # end the procedure at the plant first (it reports its last tick), then drain
+            # the recorder up to it, then stop the nodes: nothing in flight is lost
+            if self.monitor.stop_plant():
+                self.monitor.finished.wait(5.0)
         self._drain()
         res.sim_time = self.monitor.sim_time
         res.outcome = self.monitor.outcome or ('interrupted' if interrupted.is_set()

@@ -83,6 +83,7 @@ class PlantSimulator(Node):
                                      qos(RECORDER_PROGRESS.role))
         self.create_subscription(Bool, '/safety/break', self._on_break, q('/safety/break'))
         self.create_service(Trigger, '/plant/start', self._on_start)
+        self.create_service(Trigger, '/plant/stop', self._on_stop)
         self.started = False
         self.finished = False
         self.latencies: list[float] = []
@@ -224,6 +225,17 @@ class PlantSimulator(Node):
         if not self.realtime:
             self._publish_tick()
         response.success, response.message = True, 'started'
+        return response
+
+    def _on_stop(self, request, response):
+        """End the procedure now (the orchestrator was interrupted): injection and base
+        motion stop, the final report names the tick reached."""
+        if not self.started or self.finished:
+            response.success, response.message = False, 'not running'
+            return response
+        self.plant.stop()
+        self._finish(outcome='interrupted')
+        response.success, response.message = True, f'stopped at tick {self.plant.tick}'
         return response
 
     # -- lockstep ----------------------------------------------------------------------
@@ -381,11 +393,11 @@ class PlantSimulator(Node):
                     self.pub[topic].publish(data)
             self._last_progress = time.monotonic()
 
-    def _finish(self) -> None:
+    def _finish(self, outcome: str | None = None) -> None:
         self.finished = True
         k = self.plant.tick
         ns = self._ns(k)
-        outcome = 'break' if self.plant.stopped else 'completed'
+        outcome = outcome or ('break' if self.plant.stopped else 'completed')
         if self._profile:
             import numpy as np
             self._profile.update({'pub ' + n: v for n, v in

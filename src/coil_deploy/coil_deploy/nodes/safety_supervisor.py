@@ -117,16 +117,16 @@ class SafetySupervisorNode(ControlNode):
     def _realtime_watch(self) -> None:
         """Realtime: a sensor stream silent for longer than supervisor.sensor_timeout
         (wall time since its last sample arrived) breaks; so does a lost node."""
-        self._check_lost()
         fbg = self.core.streams.get('/fbg/joint_states')
         if fbg is None or fbg.stamp is None:
             return                          # not started
-        if time.monotonic() - self._verdict_wall > 0.02:
-            self._publish_now()             # no sample to answer: the verdict still goes out
         if self._first_stamp is None:
             self._first_stamp = fbg.stamp
         if (fbg.stamp - self._first_stamp) / self.sched.h >= self.end_tick - self.P:
             return                          # the procedure is over: the plant has stopped
+        self._check_lost()
+        if time.monotonic() - self._verdict_wall > 0.02:
+            self._publish_now()             # no sample to answer: the verdict still goes out
         was = self.core.state.broken
         self.core.stale(time.monotonic(), self._now_t(), 'wall time')
         if self.core.state.broken and not was:

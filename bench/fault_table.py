@@ -29,14 +29,19 @@ def main(argv=None) -> int:
     table = {}
     print('| fault | runs | median latency [ms] | worst [ms] | messages lost |')
     print('|---|---|---|---|---|')
+    def cell(x, fmt='{:.0f}'):
+        return '-' if x is None else fmt.format(x)
     for fault, ms in by_fault.items():
-        lat = [m['latency_ms'] for m in ms]
-        lost = sum(m.get('lost', 0) for m in ms)
-        table[fault] = {'runs': len(ms), 'median_ms': statistics.median(lat),
-                        'worst_ms': max(lat), 'messages_lost': lost,
-                        'note': ms[0].get('note', '')}
-        print(f'| {fault} | {len(ms)} | {statistics.median(lat):.0f} | {max(lat):.0f} | '
-              f'{lost} |')
+        lat = [m['latency_ms'] for m in ms if m.get('latency_ms') is not None]
+        counted = [m['lost'] for m in ms if 'lost' in m]     # only where a test counted
+        entry = {'runs': len(ms), 'median_ms': statistics.median(lat) if lat else None,
+                 'worst_ms': max(lat) if lat else None,
+                 'messages_lost': sum(counted) if counted else None,
+                 'messages_counted': sum(m.get('messages', 0) for m in ms) or None,
+                 'note': ms[0].get('note', '')}
+        table[fault] = entry
+        print(f"| {fault} | {len(ms)} | {cell(entry['median_ms'])} | "
+              f"{cell(entry['worst_ms'])} | {cell(entry['messages_lost'], '{}')} |")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(table, indent=2) + '\n')

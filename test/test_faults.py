@@ -270,7 +270,6 @@ def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
     assert any(t in reason for t in topics), reason
     assert victim in s['lost_nodes']
     latency = ms_after_last_message(reason)
-    log_measurement(f'kill -9 {victim}', latency)
     assert 0 <= latency < 100, reason
     t_break = s['break']['time']
     # Injection and base motion stop at the break: the operator's command is zero from
@@ -290,6 +289,7 @@ def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
             if topic in s['recorded_messages'] and topic not in ('/diagnostics',
                                                                  '/visualization/markers'):
                 assert s['recorded_messages'][topic] == n, (node, topic)
+    log_measurement(f'kill -9 {victim}', latency, lost=0)       # of the surviving nodes
 
 
 def test_killed_supervisor_trips_the_dead_man_switch_within_100ms(tmp_path):
@@ -344,13 +344,13 @@ def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
     assert reason.split(':')[0] == expected and topic in reason, reason
     assert s['break']['time'] >= 1.0
     latency = 1e3 * (t_seen - wall)
-    log_measurement(f'{fault} on {topic}', latency)
     # no node crashed (each exited 0 on the orchestrator's SIGINT), none was lost
     assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
     assert not s['lost_nodes']
     assert not commands_finite(g.bag), commands_finite(g.bag)
     assert s['messages_lost'] == {}, s['messages_lost']
     assert s['messages_from_elsewhere'] == {topic: count}      # the injected ones, recorded
+    log_measurement(f'{fault} on {topic}', latency, lost=0)
 
 
 # --- sensor dropout ------------------------------------------------------------------------
@@ -385,7 +385,7 @@ def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
     assert expected.break_reason.startswith('sensor_stale') and FBG in expected.break_reason
     assert s['messages_lost'] == {}
     log_measurement('FBG dropout 0.2 s (lockstep)', 1e3 * (expected.break_time - 0.998) - 100.0,
-                    note='sim time beyond the 100 ms sensor_timeout')
+                    note='sim time beyond the 100 ms sensor_timeout', lost=0)
     # no FBG sample stamped inside the dropout was published
     st = g.bag.joint_states.stamp
     assert not ((st >= 1.0 - 1e-9) & (st < 1.2 - 1e-9)).any()
@@ -479,7 +479,7 @@ def test_signal_mid_run_loses_nothing(tmp_path, sig):
     for topic, n in bag.message_counts.items():
         assert published.get(topic) == n, (topic, published.get(topic), n)
     assert bag.contact_force.stamp.max() >= 1.5               # it was mid-run
-    log_measurement(f'{signal.Signals(sig).name} to bringup', 0.0,
+    log_measurement(f'{signal.Signals(sig).name} to bringup', None,
                     messages=int(sum(bag.message_counts.values())), lost=0)
 
 

@@ -96,6 +96,15 @@ def test_a_resent_sample_is_harmless_a_flood_is_a_burst(values):
     for _ in range(MAX_REPEATS):
         assert st.sample(1.000, (0.2, 0.5)) is None                  # stall recovery re-send
     assert code(st.sample(1.000, (0.2, 0.5))) == 'sensor_burst'
+    # copies of a recent sample interleaved with newer real ones: still re-sends, a burst
+    st = stream(values)
+    st.sample(1.000, (0.2, 0.5))
+    assert st.sample(1.002, (0.2, 0.5001)) is None
+    assert st.sample(1.000, (0.2, 0.5)) is None                      # not 'stale_stamp'
+    assert st.sample(1.004, (0.2, 0.5002)) is None
+    for _ in range(MAX_REPEATS - 1):
+        assert st.sample(1.000, (0.2, 0.5)) is None
+    assert code(st.sample(1.000, (0.2, 0.5))) == 'sensor_burst'
 
 
 def test_samples_faster_than_the_rate_are_a_burst(values):

@@ -180,6 +180,11 @@ SPECS: tuple[ParamSpec, ...] = (
               'injection and base motion on its own when the supervisor is silent twice this '
               'long (dead-man switch)', 's', low=0.01, high=60.0,
               nodes=('safety_supervisor', 'plant_simulator')),
+    ParamSpec('supervisor.node_silence', 0.06, 'lockstep: a node whose output writer lost '
+              'its liveliness lease is lost once nothing has come from it for this long (or '
+              'the loss has lasted it); 0.06 s breaks within 100 ms of its last message, a '
+              'machine that stalls processes longer needs more', 's', low=0.06, high=60.0,
+              nodes=('safety_supervisor', 'plant_simulator')),
     ParamSpec('supervisor.enforce_target_limits', True, 'break when the target leaves C_join'
               ' (Eq. 4-24)', kind='bool', nodes=('safety_supervisor',)),
     ParamSpec('supervisor.sensor_timeout', 0.1, 'break when /fbg/joint_states or '

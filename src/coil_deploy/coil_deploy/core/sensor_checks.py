@@ -15,9 +15,11 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-# A re-sent sample (same stamp, same values: the plant repeats a tick's samples when the
-# lockstep stalls) is harmless; more copies than this of one sample are a burst.
+# A re-sent sample (same stamp, same values as one of the last RECENT samples: the plant
+# repeats a tick's samples when the lockstep stalls) is harmless; more copies than this of
+# one sample are a burst.
 MAX_REPEATS = 3
+RECENT = 8
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,7 @@ class SensorStream:
         self.stamp: float | None = None
         self.values: tuple[float, ...] | None = None
         self.arrival: float | None = None
-        self.repeats = 0
+        self.recent: dict[tuple, int] = {}     # (stamp, values) of recent samples: copies
         self.samples = 0
 
     def sample(self, stamp: float, values: Sequence[float],
@@ -49,14 +51,18 @@ class SensorStream:
         or None. ``arrival``: receive time on the clock used by ``stale`` (wall time in
         realtime), recorded for the staleness check."""
         lim, values = self.limits, tuple(values)
-        if self.stamp is not None and stamp == self.stamp and values == self.values:
-            self.repeats += 1
-            if self.repeats > MAX_REPEATS:
+        key = (stamp, values)
+        if key in self.recent:                 # a copy of a recent sample, even if newer
+            self.recent[key] += 1              # ones arrived meanwhile: not stale, a re-send
+            if self.recent[key] > MAX_REPEATS:
                 return (f'sensor_burst: {lim.topic} repeated the sample stamped '
-                        f'{stamp:.4f} s {self.repeats} times (more than {MAX_REPEATS})')
+                        f'{stamp:.4f} s {self.recent[key]} times (more than {MAX_REPEATS})')
             return None
         reason = self._check(stamp, values)
-        self.stamp, self.values, self.repeats = stamp, values, 0
+        self.stamp, self.values = stamp, values
+        self.recent[key] = 0
+        while len(self.recent) > RECENT:
+            del self.recent[next(iter(self.recent))]
         self.arrival = arrival if arrival is not None else stamp
         self.samples += 1
         return reason

@@ -269,13 +269,13 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
             teardown()
         else:
             # Everything is delivered: tear DDS down (so other participants learn at once
-            # that this one left) but at most 3 s - destroy_node hung past the
-            # orchestrator's 20 s stop timeout once in ~50 runs here - then leave without
-            # the interpreter's own finalisation (1.8 s of DDS destructors).
-            import threading
-            worker = threading.Thread(target=teardown, daemon=True)
-            worker.start()
-            worker.join(3.0)
+            # that this one left), then leave without the interpreter's own finalisation
+            # (1.8 s of DDS destructors). destroy_node hung, holding the GIL, in about 1 of
+            # 50 stops here: faulthandler's C watchdog then prints where and exits (code 1)
+            import faulthandler
+            faulthandler.dump_traceback_later(3.0, exit=True)
+            teardown()
+            faulthandler.cancel_dump_traceback_later()
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)

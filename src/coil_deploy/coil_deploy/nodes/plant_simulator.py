@@ -189,9 +189,10 @@ class PlantSimulator(Node):
             due = since > self.heartbeat_timeout
         else:
             k = self.plant.tick
-            due = ((k % self.P == 0 and self.status.get(k) is None
-                    and since > LIVELINESS_LEASE_S)
-                   or now - self.supervisor_lost_lease > 3.0 * LIVELINESS_LEASE_S)
+            silence = self.values['supervisor.node_silence']     # as the supervisor's rule
+            due = since > silence and (
+                (k % self.P == 0 and self.status.get(k) is None)
+                or now - self.supervisor_lost_lease > silence)
         if due:
             self._deadman(f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} '
                           f'ms), {since * 1e3:.0f} ms after its last message')

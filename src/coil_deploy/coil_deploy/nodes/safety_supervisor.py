@@ -174,11 +174,14 @@ class SafetySupervisorNode(ControlNode):
             return          # the first ticks are slow (lazy imports, first calls)
         # A missed lease seen by a starved reader lasts ~1 ms (the assertion was queued):
         # a loss counts once it has lasted LIVELINESS_GRACE_S
+        # ... and nothing has come from it for two leases (a live process on this loaded
+        # machine stalled 52 ms with its lease missed and its output due: measured)
+        silence = self.values['supervisor.node_silence']
         lost = [t for t, when in self.not_alive.items() if now - when >= LIVELINESS_GRACE_S
-                and now - self.last_arrival.get(t, now) > LIVELINESS_LEASE_S]
-        # a loss lasting longer than the lease is a loss even before its output is due (the
-        # lockstep plant may be waiting for the recorder meanwhile)
-        gone = [t for t in lost if now - self.not_alive[t] > 3.0 * LIVELINESS_LEASE_S]
+                and now - self.last_arrival.get(t, now) > silence]
+        # a loss lasting that long is a loss even before its output is due (the lockstep
+        # plant may be waiting for the recorder meanwhile)
+        gone = [t for t in lost if now - self.not_alive[t] > silence]
         sinces = {t: now - self.last_arrival.get(t, now) for t in lost}
         k = self.next_tick
         if k > self.end_tick or k == 0:

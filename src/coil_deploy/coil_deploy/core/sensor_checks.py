@@ -43,7 +43,6 @@ class SensorStream:
         self.values: tuple[float, ...] | None = None
         self.arrival: float | None = None
         self.recent: dict[tuple, int] = {}     # (stamp, values) of recent samples: copies
-        self.samples = 0
 
     def sample(self, stamp: float, values: Sequence[float],
                arrival: float | None = None) -> str | None:
@@ -64,7 +63,6 @@ class SensorStream:
         while len(self.recent) > RECENT:
             del self.recent[next(iter(self.recent))]
         self.arrival = arrival if arrival is not None else stamp
-        self.samples += 1
         return reason
 
     def _check(self, stamp: float, values: tuple[float, ...]) -> str | None:

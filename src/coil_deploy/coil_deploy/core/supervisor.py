@@ -227,11 +227,9 @@ class Supervisor:
     def stale(self, now: float, t: float, clock: str = 'sim time') -> SupervisorState:
         """Break when a sensor stream has been silent longer than its timeout at ``now``
         (the clock of the arrivals)."""
-        for stream in self.streams.values():
-            reason = stream.stale(now, clock)
-            if reason:
-                self.force_break(t, reason)
-                break
+        reason = self.stale_reason(now, clock)
+        if reason:
+            self.force_break(t, reason)
         return self.state
 
     def stale_reason(self, now: float, clock: str = 'sim time') -> str | None:

@@ -36,6 +36,14 @@ test: venv
 bench: venv
 	$(PY) bench/run_bench.py --out runs/bench/results.json
 
+# A robustness study on Dask (issue 14); rerun with the same OUT to resume.
+#   make study STUDY=config/studies/<name>.yaml [OUT=runs/studies/<name>] [WORKERS=n]
+.PHONY: study
+STUDY ?= config/studies/r4a_beta_sweep.yaml
+OUT ?= runs/studies/$(basename $(notdir $(STUDY)))
+study: venv
+	$(PY) -m coil_deploy.study $(STUDY) --out $(OUT) $(if $(WORKERS),--workers $(WORKERS))
+
 # Fault-detection latency over FAULT_RUNS runs of test/test_faults.py -> runs/faults/
 FAULT_RUNS ?= 3
 faults: venv

@@ -12,12 +12,12 @@ import time
 from pathlib import Path
 
 try:
-    from coil_deploy.core.aneurysm_mesh import conical_sac
+    from coil_deploy.core.growth.aneurysm_mesh import conical_sac
 except ImportError:  # run from a source checkout without installing the package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "coil_deploy"))
-    from coil_deploy.core.aneurysm_mesh import conical_sac
+    from coil_deploy.core.growth.aneurysm_mesh import conical_sac
 
-from coil_deploy.core.growth_geometric import conical_sac_profile
+from coil_deploy.core.growth.geometric import conical_sac_profile
 
 N_SEGMENTS = 1000
 N_RUNS = 3

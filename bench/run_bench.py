@@ -27,8 +27,8 @@ sys.path.insert(0, str(ROOT / 'bench'))
 
 
 def core_factors(scenario: Path) -> dict:
-    from coil_deploy.core import kernel
-    from coil_deploy.simulate import run_in_process
+    from coil_deploy.core.plant import kernel
+    from coil_deploy.app.simulate import run_in_process
     out = {'core_kernel': 'compiled' if kernel.load() else f'python ({kernel.why_not})'}
     for key, record in (('core_r4a_realtime_factor', False),
                         ('core_r4a_recorded_realtime_factor', True)):

@@ -112,7 +112,7 @@ RUN /ws/entrypoint.sh bash -c ' \
         set -e; \
         test "$(ros2 pkg prefix coil_deploy)" = /ws/install/coil_deploy; \
         ros2 pkg executables coil_deploy | grep -q "coil_deploy start_plant"; \
-        python3 -c "from coil_deploy.core import kernel; assert kernel.load(), kernel.why_not"; \
+        python3 -c "from coil_deploy.core.plant import kernel; assert kernel.load(), kernel.why_not"; \
         python3 -c "import matplotlib.pyplot"; \
         printf "/**:\n  ros__parameters:\n    scenario:\n      duration: 0.2\n" \
             > /tmp/smoke.yaml; \

@@ -5,7 +5,7 @@
 #   SCENARIO=r3a_force_regulation docker compose -f docker/compose.yaml up --exit-code-from orchestrator
 #
 # Every node service runs `ros2 run coil_deploy <node> --ros-args ...` with exactly the
-# arguments of coil_deploy.graph.ros_arguments(recorded=True) (what
+# arguments of coil_deploy.contract.graph.ros_arguments(recorded=True) (what
 # launch_scripts/bringup.py and launch/bringup.launch.py run): the scenario file and the
 # time mode. In lockstep the plant owns /clock (use_sim_time false), every other node runs
 # on it (true), and the plant waits for the recorder (sim.recorder_lag). The

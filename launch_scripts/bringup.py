@@ -22,7 +22,9 @@ import sys
 import threading
 from pathlib import Path
 
-EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID, EXIT_BREAK = 0, 1, 2, 3
+from coil_deploy.contract.exit_codes import EXIT_INVALID
+
+
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -40,11 +42,11 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     args = parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    from coil_deploy.orchestration import claim_domain_id
+    from coil_deploy.app.orchestration import claim_domain_id
     given = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id(int(given) if given else None))
     os.environ['PYTHONUNBUFFERED'] = '1'
-    from coil_deploy.core.params import ScenarioError, load_scenario
+    from coil_deploy.core.params.table import ScenarioError, load_scenario
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -56,7 +58,7 @@ def main(argv=None) -> int:
         print(f'error: {out / "bag"} exists already: choose a new --out directory',
               file=sys.stderr)
         return EXIT_INVALID
-    from coil_deploy.orchestration import GraphRun
+    from coil_deploy.app.orchestration import GraphRun
     run = GraphRun(scenario, [Path(p) for p in args.scenario], out,
                    realtime=args.realtime, record=not args.no_record)
     interrupted = threading.Event()
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
     if result.invalid:
         print(f'error: invalid scenario: {result.message}', file=sys.stderr)
         return EXIT_INVALID
-    from coil_deploy.orchestration import finish_run
+    from coil_deploy.app.orchestration import finish_run
     return finish_run(run, result, scenario, out, record=not args.no_record,
                       report=not args.no_report, interrupted=interrupted)
 

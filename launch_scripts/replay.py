@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from coil_deploy.contract.exit_codes import EXIT_COMPLETED, EXIT_INVALID
+
 
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
@@ -39,8 +41,8 @@ def parse_args(argv=None):
 
 def load(bag: Path, topics):
     """[(stamp ns, topic, raw bytes)] sorted by stamp (stable: bag order within a stamp)."""
-    from coil_deploy.bag_compare import read_messages
-    from coil_deploy.bag_reader import read_bag
+    from coil_deploy.bag.compare import read_messages
+    from coil_deploy.bag.reader import read_bag
     read_bag(bag)                          # validates: BagReadError names file and fault
     msgs = read_messages(bag)
     out = []
@@ -57,30 +59,30 @@ def load(bag: Path, topics):
 def main(argv=None) -> int:
     args = parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    from coil_deploy.orchestration import claim_domain_id
+    from coil_deploy.app.orchestration import claim_domain_id
     given = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id(int(given) if given else None))
     if not given:
         print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}', flush=True)
-    from coil_deploy.bag_reader import BagReadError
+    from coil_deploy.bag.reader import BagReadError
     bag = Path(args.bag)
     try:
         messages = load(bag, set(args.topics) if args.topics else None)
     except BagReadError as exc:
         print(f'error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_INVALID
     except Exception as exc:              # rosbags refusing a damaged file
         print(f'error: {bag}: cannot be read ({type(exc).__name__}: {exc})', file=sys.stderr)
-        return 2
+        return EXIT_INVALID
     if not messages:
         print(f'error: {bag}: no messages on the requested topics', file=sys.stderr)
-        return 2
+        return EXIT_INVALID
     import rclpy
-    from coil_deploy import wire
-    from coil_deploy.nodes.common import qos, topic_qos
-    from coil_deploy.topics import BY_NAME
-    from coil_deploy.nodes.recorder import message_class
-    from coil_deploy.topics import BY_NAME, CLOCK
+    from coil_deploy.contract import wire
+    from coil_deploy.ros.common import qos, topic_qos
+    from coil_deploy.contract.topics import BY_NAME
+    from coil_deploy.ros.nodes.recorder import message_class
+    from coil_deploy.contract.topics import BY_NAME, CLOCK
     rclpy.init()
     node = rclpy.create_node('bag_replay')
     topics = sorted({t for _, t, _ in messages})
@@ -129,7 +131,7 @@ def main(argv=None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     print(f'played {len(messages)} messages on {len(pubs)} topics from {bag}', flush=True)
-    return 0
+    return EXIT_COMPLETED
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from golden import GOLDENS, ROOT, bag_of  # noqa: E402
 
-from coil_deploy.bag_compare import compare  # noqa: E402
+from coil_deploy.bag.compare import compare  # noqa: E402
 
 
 def record(name: str, out: Path) -> Path:

@@ -14,11 +14,11 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from coil_deploy import cdr
-from coil_deploy.bag_writer import BagWriter, SimulationSink
-from coil_deploy.core.params import load_scenario
-from coil_deploy.core.simulation import run
-from coil_deploy.topics import TOPICS
+from coil_deploy.contract import cdr
+from coil_deploy.bag.writer import BagWriter, SimulationSink
+from coil_deploy.core.params.table import load_scenario
+from coil_deploy.core.loop.simulation import run
+from coil_deploy.contract.topics import TOPICS
 
 with warnings.catch_warnings():      # mcap_ros2 0.6's reader warns about itself on import
     warnings.simplefilter('ignore', DeprecationWarning)

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
 
-from coil_deploy.core.constraints import (FeasibleRegion, base_speed_needed, beta_star,
+from coil_deploy.core.control.constraints import (FeasibleRegion, base_speed_needed, beta_star,
                                           catheter_region, delta_w_bisection, delta_w_brentq,
                                           wall_region)
-from coil_deploy.core.joint_controller import target_tip
-from coil_deploy.core.kinematics import tip_position
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import ScenarioError, load_scenario
-from coil_deploy.core.simulation import run
+from coil_deploy.core.control.joint import target_tip
+from coil_deploy.core.model.kinematics import tip_position
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import ScenarioError, load_scenario
+from coil_deploy.core.loop.simulation import run
 
 ROOT = Path(__file__).resolve().parents[1]
 R4A = ROOT / 'config' / 'r4a_deployment.yaml'

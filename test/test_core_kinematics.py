@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy.core.dynamics import gravity_hessian, gravity_torque
-from coil_deploy.core.joint_controller import stiffness_check, target_tip
-from coil_deploy.core.kinematics import (inverse_kinematics, jacobian, link_points,
+from coil_deploy.core.model.dynamics import gravity_hessian, gravity_torque
+from coil_deploy.core.control.joint import stiffness_check, target_tip
+from coil_deploy.core.model.kinematics import (inverse_kinematics, jacobian, link_points,
                                          smallest_singular_value, tip_position)
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import load_scenario
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

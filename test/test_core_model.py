@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy.core import dynamics as dyn
-from coil_deploy.core import kernel
-from coil_deploy.core.growth import growth_from_values
-from coil_deploy.core.joint_controller import JointController
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import load_scenario
-from coil_deploy.core.plant import plant_from_values
-from coil_deploy.core.simulation import run
+from coil_deploy.core.model import dynamics as dyn
+from coil_deploy.core.plant import kernel
+from coil_deploy.core.growth.rate import growth_from_values
+from coil_deploy.core.control.joint import JointController
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import load_scenario
+from coil_deploy.core.plant.physics import plant_from_values
+from coil_deploy.core.loop.simulation import run
 
 ROOT = Path(__file__).resolve().parents[1]
 R3A = ROOT / 'config' / 'r3a_force_regulation.yaml'
@@ -345,7 +345,7 @@ def test_kernel_builds_from_source(tmp_path):
     """A fresh cache: the kernel compiles with the machine's C compiler and loads."""
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
     env.pop('COIL_DEPLOY_KERNEL', None)
-    code = ('from coil_deploy.core import kernel; fn = kernel.load(); '
+    code = ('from coil_deploy.core.plant import kernel; fn = kernel.load(); '
             'print("ok" if fn is not None else "FAILED: " + kernel.why_not)')
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           env=env, timeout=180)

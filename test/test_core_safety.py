@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy.core import dynamics as dyn
-from coil_deploy.core.joint_controller import JointController
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import ScenarioError, load_scenario
-from coil_deploy.core.sensor_checks import MAX_REPEATS, SensorStream, limits_from_values
-from coil_deploy.core.simulation import NodeSet, run
-from coil_deploy.core.storage_monitor import StorageMonitor
-from coil_deploy.core.supervisor import SupervisorInputs, command_out_of_range
+from coil_deploy.core.model import dynamics as dyn
+from coil_deploy.core.control.joint import JointController
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import ScenarioError, load_scenario
+from coil_deploy.core.safety.sensor_checks import MAX_REPEATS, SensorStream, limits_from_values
+from coil_deploy.core.loop.simulation import NodeSet, run
+from coil_deploy.core.safety.storage import StorageMonitor
+from coil_deploy.core.safety.supervisor import SupervisorInputs, command_out_of_range
 
 ROOT = Path(__file__).resolve().parents[1]
 R3A = ROOT / 'config' / 'r3a_force_regulation.yaml'
@@ -50,8 +50,9 @@ def test_samples_of_a_real_run_are_plausible(values):
 
     class Sink:
         def emit(self, kind, tick, payload):
-            if kind in ('fbg', 'fluoro'):
-                samples.append((kind, tick, payload))
+            if kind in ('/fbg/joint_states', '/fluoro/base_displacement'):
+                samples.append(('fbg' if kind == '/fbg/joint_states' else 'fluoro', tick,
+                                payload))
     out = run(load_scenario([R4A]), Sink())
     assert out.completed
     h = values['sim.time_step']

@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy.bag_reader import read_bag
-from coil_deploy.orchestration import claim_domain_id, release_domain_id
+from coil_deploy.bag.reader import read_bag
+from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, override
 
 pytestmark = pytest.mark.timeout(300)
@@ -73,7 +73,7 @@ class Probe:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool
         from std_srvs.srv import Trigger
-        from coil_deploy.nodes.common import qos, topic_qos
+        from coil_deploy.ros.common import qos, topic_qos
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node('fault_probe', context=self.ctx)
@@ -394,8 +394,8 @@ DROPOUT = """
 def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
     """Lockstep: the dropout is part of the sample schedule; the supervisor sees it only
     from the stamps (sim time) and breaks exactly where the in-process simulation does."""
-    from coil_deploy.core.params import load_scenario
-    from coil_deploy.core.simulation import run
+    from coil_deploy.core.params.table import load_scenario
+    from coil_deploy.core.loop.simulation import run
     files = [CONFIG / 'r3a_force_regulation.yaml', override(tmp_path, 'dropout.yaml', DROPOUT.format(
         duration=1.6, post_break=0.25, start=1.0, length=0.2)),
              override(tmp_path, 'patient.yaml', PATIENT)]
@@ -513,8 +513,8 @@ def test_signal_mid_run_loses_nothing(tmp_path, sig):
 def test_half_beta_breaks_through_the_graph_where_the_thesis_expects(tmp_path):
     """R4-A with beta*/2 (scenarios.md): the base is too slow, the target leaves C_join
     at 9.968 s; the graph breaks there for that reason, exactly as in-process."""
-    from coil_deploy.core.params import load_scenario
-    from coil_deploy.core.simulation import run
+    from coil_deploy.core.params.table import load_scenario
+    from coil_deploy.core.loop.simulation import run
     files = [CONFIG / 'r4a_deployment_half_beta.yaml', override(tmp_path, 'patient.yaml', PATIENT)]
     expected = run(load_scenario(files))
     g = Graph(tmp_path, files)

@@ -12,7 +12,7 @@ import trimesh
 from scipy.stats import spearmanr
 from shapely.geometry import Point, Polygon
 
-from coil_deploy.core.aneurysm_mesh import (
+from coil_deploy.core.growth.aneurysm_mesh import (
     C_WALL,
     AneurysmMesh,
     closed_cylinder,
@@ -20,8 +20,8 @@ from coil_deploy.core.aneurysm_mesh import (
     dome_on_neck_sac,
     frustum,
 )
-from coil_deploy.core.coil_trajectory import CoilStuckError, predict_coil_trajectory
-from coil_deploy.core.growth_geometric import (
+from coil_deploy.core.growth.coil_trajectory import CoilStuckError, predict_coil_trajectory
+from coil_deploy.core.growth.geometric import (
     CONICAL_SAC_COIL,
     GeometricGrowthProfile,
     conical_sac_profile,
@@ -363,12 +363,12 @@ def test_conical_sac_rate_grows_towards_the_narrow_neck(sac_profile):
 
 
 def test_core_modules_do_not_import_rclpy():
-    for name in ("aneurysm_mesh.py", "coil_trajectory.py", "growth_geometric.py"):
+    for name in ("growth/aneurysm_mesh.py", "growth/coil_trajectory.py", "growth/geometric.py"):
         assert "rclpy" not in (CORE / name).read_text()
 
 
 def test_growth_figures_are_written(sac_profile, tmp_path):
-    from coil_deploy.growth_figures import write_growth_figures
+    from coil_deploy.analysis.growth_figures import write_growth_figures
 
     paths = write_growth_figures(sac_profile, tmp_path)
     assert [Path(p).name for p in paths] == ["fig_2_10_coil_in_sac.png",

@@ -11,9 +11,9 @@ import json
 import pytest
 import yaml
 
-from coil_deploy.bag_compare import compare
-from coil_deploy.simulate import run_in_process
-from coil_deploy.topics import TOPICS
+from coil_deploy.bag.compare import compare
+from coil_deploy.app.simulate import run_in_process
+from coil_deploy.contract.topics import TOPICS
 from graph_helpers import CONFIG, bringup, duration_file
 
 R3A = CONFIG / 'r3a_force_regulation.yaml'

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy import growth_source
-from coil_deploy.core.aneurysm_mesh import conical_sac
-from coil_deploy.core.constraints import beta_star
-from coil_deploy.core.params import ScenarioError, load_scenario, scenario_for_node
-from coil_deploy.core.simulation import NodeSet, run
-from coil_deploy.growth_source import GrowthRatio, growth_profiles, profile_for_scenario
+from coil_deploy.core.growth import source as growth_source
+from coil_deploy.core.growth.aneurysm_mesh import conical_sac
+from coil_deploy.core.control.constraints import beta_star
+from coil_deploy.core.params.table import ScenarioError, load_scenario, scenario_for_node
+from coil_deploy.core.loop.simulation import NodeSet, run
+from coil_deploy.core.growth.source import GrowthRatio, growth_profiles, profile_for_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
@@ -43,9 +43,9 @@ class GrowthSink:
         self.injection: dict[int, float] = {}
 
     def emit(self, key, tick, payload) -> None:
-        if key == 'growth':
+        if key == '/coil/growth':
             self.growth[tick] = tuple(payload)
-        elif key == 'injection':
+        elif key == '/coil/injection_rate_cmd':
             self.injection[tick] = float(payload)
 
 
@@ -300,7 +300,7 @@ def test_profile_is_deterministic_across_builds_and_processes():
 def test_injected_length_beyond_the_profile_holds_the_last_value(r4c, caplog):
     est = GrowthRatio(r4c['estimator'].profile, 'test copy')
     last = float(est.profile.sin_phi[-1])
-    with caplog.at_level(logging.WARNING, logger='coil_deploy.growth_source'):
+    with caplog.at_level(logging.WARNING, logger='coil_deploy.core.growth.source'):
         assert est(INJECTED) == last                     # the end itself: no warning
         assert not caplog.records
         assert est(INJECTED * 1.5) == last and est(1.0) == last

@@ -32,9 +32,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from coil_deploy.core.params import SPECS
-from coil_deploy.graph import NODE_NAMES, PACKAGE, ros_arguments
-from coil_deploy.topics import TOPICS
+from coil_deploy.core.params.table import SPECS
+from coil_deploy.contract.graph import NODE_NAMES, PACKAGE, ros_arguments
+from coil_deploy.contract.topics import TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG_SRC = ROOT / 'src' / PACKAGE
@@ -470,7 +470,7 @@ def test_launch_file_imports_without_launch(installed_launch):
         for recorded in (False, True):
             assert module.node_arguments(files, realtime, recorded) == [
                 (n, ros_arguments(files, realtime, n, recorded)) for n in NODE_NAMES]
-    # the same definition as bringup.py: both take the graph from coil_deploy.graph
+    # the same definition as bringup.py: both take the graph from coil_deploy.contract.graph
     src = installed_launch.read_text()
     assert re.search(r'^from coil_deploy\.graph import .*\bros_arguments\b', src, re.M)
     orch = (PKG_SRC / PACKAGE / 'orchestration.py').read_text()

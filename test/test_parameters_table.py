@@ -35,19 +35,19 @@ from typing import Any
 import pytest
 import yaml
 
-from coil_deploy.core.params import NODE_NAMES, SPECS, ParamSpec, ScenarioError, specs_for
+from coil_deploy.core.params.table import NODE_NAMES, SPECS, ParamSpec, ScenarioError, specs_for
 
 VENV_BIN = Path(sys.executable).parent
 PROCESS_TIMEOUT_S = 20.0
 
 # The node classes, as the executables' main() build them (run_node(name, Class, args)).
 NODE_CLASSES = {
-    'plant_simulator': ('coil_deploy.nodes.plant_simulator', 'PlantSimulator'),
-    'joint_controller': ('coil_deploy.nodes.joint_controller', 'JointControllerNode'),
-    'base_controller': ('coil_deploy.nodes.base_controller', 'BaseControllerNode'),
-    'growth_estimator': ('coil_deploy.nodes.growth_estimator', 'GrowthEstimatorNode'),
-    'safety_supervisor': ('coil_deploy.nodes.safety_supervisor', 'SafetySupervisorNode'),
-    'operator_console': ('coil_deploy.nodes.operator_console', 'OperatorConsoleNode'),
+    'plant_simulator': ('coil_deploy.ros.nodes.plant_simulator', 'PlantSimulator'),
+    'joint_controller': ('coil_deploy.ros.nodes.joint_controller', 'JointControllerNode'),
+    'base_controller': ('coil_deploy.ros.nodes.base_controller', 'BaseControllerNode'),
+    'growth_estimator': ('coil_deploy.ros.nodes.growth_estimator', 'GrowthEstimatorNode'),
+    'safety_supervisor': ('coil_deploy.ros.nodes.safety_supervisor', 'SafetySupervisorNode'),
+    'operator_console': ('coil_deploy.ros.nodes.operator_console', 'OperatorConsoleNode'),
 }
 # Parameters every node declares besides the table's (declare_mode, rclpy's own).
 NOT_IN_TABLE = {'use_sim_time', 'realtime', 'start_type_description_service'}
@@ -60,7 +60,7 @@ _domain: list[int] = []
 def domain_id() -> int:
     """One ROS_DOMAIN_ID for this module, locked for this process (claim_domain_id)."""
     if not _domain:
-        from coil_deploy.orchestration import claim_domain_id
+        from coil_deploy.app.orchestration import claim_domain_id
         _domain.append(claim_domain_id())
     return _domain[0]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from coil_deploy.core.params import (ScenarioError, load_scenario, scenario_for_node)
+from coil_deploy.core.params.table import (ScenarioError, load_scenario, scenario_for_node)
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'

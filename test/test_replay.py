@@ -19,18 +19,19 @@ import time
 
 import pytest
 
-from coil_deploy import cdr, wire
-from coil_deploy.bag_compare import _padded, read_messages
-from coil_deploy.core.base_controller import base_controller_from_values
-from coil_deploy.core.constraints import FeasibleRegion
-from coil_deploy.core.growth import growth_from_values
-from coil_deploy.core.joint_controller import JointController
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import load_scenario, scenario_for_node
-from coil_deploy.core.simulation import max_growth_rate
-from coil_deploy.core.supervisor import SupervisorInputs, supervisor_from_values
-from coil_deploy.graph import WIRING, ros_arguments
-from coil_deploy.nodes.lockstep import Schedule
+from coil_deploy.contract import cdr
+from coil_deploy.contract import wire
+from coil_deploy.bag.compare import _padded, read_messages
+from coil_deploy.core.control.base import base_controller_from_values
+from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.growth.rate import growth_from_values
+from coil_deploy.core.control.joint import JointController
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import load_scenario, scenario_for_node
+from coil_deploy.core.loop.simulation import max_growth_rate
+from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
+from coil_deploy.contract.graph import WIRING, ros_arguments
+from coil_deploy.core.loop.schedule import Schedule
 from golden import GOLDENS, ROOT, bag_of
 
 pytestmark = pytest.mark.timeout(300)
@@ -193,9 +194,9 @@ class Collector:
 
     def __init__(self, topics: list[str], domain: int) -> None:
         import rclpy
-        from coil_deploy.nodes.common import qos
-        from coil_deploy.nodes.recorder import message_class
-        from coil_deploy.topics import BY_NAME
+        from coil_deploy.ros.common import qos
+        from coil_deploy.ros.nodes.recorder import message_class
+        from coil_deploy.contract.topics import BY_NAME
         from rclpy.experimental import EventsExecutor
         from rclpy.qos import HistoryPolicy
         self.context = rclpy.Context()
@@ -229,8 +230,8 @@ class Collector:
 
 @pytest.mark.parametrize('node', list(OUTPUTS))
 def test_node_alone_against_replayed_bag(node, tmp_path):
-    from coil_deploy.graph import executable_command
-    from coil_deploy.orchestration import claim_domain_id
+    from coil_deploy.contract.graph import executable_command
+    from coil_deploy.app.orchestration import claim_domain_id
     rec = Recording('r4a_base_motion' if node != 'safety_supervisor' else 'r3b_break')
     domain = claim_domain_id()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -282,7 +283,7 @@ def test_golden_bags_are_small_and_complete(name):
     size = sum(p.stat().st_size for p in bag_of(name).rglob('*') if p.is_file())
     assert size < 1_000_000, f'{name}: {size} bytes'
     rec = Recording(name)
-    from coil_deploy.topics import TOPICS
+    from coil_deploy.contract.topics import TOPICS
     assert {t.name for t in TOPICS} <= set(rec.msgs), set(t.name for t in TOPICS) - set(rec.msgs)
 
 

@@ -1,4 +1,4 @@
-"""Tests of coil_deploy.bag_reader and coil_deploy.report on synthetic bags."""
+"""Tests of coil_deploy.bag.reader and coil_deploy.analysis.figures on synthetic bags."""
 
 from __future__ import annotations
 
@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from coil_deploy.bag_reader import DESIGN_TOPICS, BagReadError, RunData, TimeSeries, read_bag
-from coil_deploy.bag_reader import read_marker_scenes
-from coil_deploy.report import (
+from coil_deploy.bag.reader import DESIGN_TOPICS, BagReadError, RunData, TimeSeries, read_bag
+from coil_deploy.bag.reader import read_marker_scenes
+from coil_deploy.analysis.figures import (
     ReportParameterError,
     main,
     peak_value,
     plot_beta_sweep,
-    settling_time,
     write_report,
 )
+from coil_deploy.analysis.metrics import settling_time
 
 try:
     import conftest_report_helpers as helpers

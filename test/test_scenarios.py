@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coil_deploy.core.kinematics import smallest_singular_value
-from coil_deploy.core.model import model_from_values
-from coil_deploy.core.params import load_scenario
-from coil_deploy.core.simulation import run
-from coil_deploy.summary import settling_time
+from coil_deploy.core.model.kinematics import smallest_singular_value
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.params.table import load_scenario
+from coil_deploy.core.loop.simulation import run
+from coil_deploy.analysis.metrics import settling_time
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'

@@ -20,7 +20,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'coil_deploy.core': ['plant_kernel.c']},
+    package_data={'coil_deploy.core.plant': ['plant_kernel.c']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
@@ -35,10 +35,10 @@ setup(
                 '(van der Staaij, TU Delft 2022) as a ROS 2 node graph.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [f'{n} = {PACKAGE}.nodes.{n}:main' for n in NODES] + [
-            'coil_deploy_simulate = coil_deploy.simulate:main',
-            'coil_deploy_report = coil_deploy.report:main',
-            'start_plant = coil_deploy.start_plant:main',
+        'console_scripts': [f'{n} = {PACKAGE}.ros.nodes.{n}:main' for n in NODES] + [
+            'coil_deploy_simulate = coil_deploy.app.simulate:main',
+            'coil_deploy_report = coil_deploy.analysis.figures:main',
+            'start_plant = coil_deploy.app.start_plant:main',
         ],
     },
 )

@@ -5,7 +5,7 @@
         [report:=true] [out:=DIR]
 
 The same graph as launch_scripts/bringup.py: the node list, the executables and every
-``--ros-args`` come from coil_deploy.graph (NODE_NAMES, ros_arguments), the single
+``--ros-args`` come from coil_deploy.contract.graph (NODE_NAMES, ros_arguments), the single
 definition both use, so the two cannot drift apart. ``scenario`` is a scenario name,
 resolved as share/coil_deploy/config/<name>.yaml of the installed package, or a path to
 a parameter file; ``overrides`` are more files, later ones win (bringup.py's repeated
@@ -32,7 +32,7 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from coil_deploy.graph import NODE_NAMES, PACKAGE, ros_arguments
+from coil_deploy.contract.graph import NODE_NAMES, PACKAGE, ros_arguments
 
 ORCHESTRATOR = 'start_plant'
 DEFAULT_SCENARIO = 'r4a_deployment'

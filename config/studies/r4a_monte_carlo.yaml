@@ -1,0 +1,46 @@
+# Study: Monte-Carlo (Sobol/Saltelli design) over the plant's k_e and k_c, the FBG noise and
+# the FBG latency on R4-A (issue 14). Controllers keep the nominal model. Saltelli:
+# samples x (4 + 2) = 16 x 6 = 96 runs of 25 s: about 40 s on 2 cores. Raise samples to 64 or
+# more for tight Sobol indices (the confidence bars in sensitivity.png show the spread).
+# Note: until the supervisor's storage rule copes with noisy or mismatched plants, many noisy
+# samples break with storage_rise; that is a finding of this study, not an error of it.
+name: r4a_monte_carlo
+description: Sobol design over plant k_e, k_c, FBG noise and FBG latency on R4-A
+scenario: ../r4a_deployment.yaml
+design: sobol
+samples: 16                             # Saltelli base samples (a power of 2)
+seed: 7
+sensor_seed: per_sample                 # each sample its own noise realisation
+factors:
+  k_e_plant:
+    parameter: model.wall_stiffness     # N/m
+    node: plant_simulator
+    relative: true
+    distribution: lognormal             # median x1, sigma 0.15 of ln, cut to [0.7, 1.4]
+    median: 1.0
+    sigma: 0.15
+    low: 0.7
+    high: 1.4
+  k_c_plant:
+    parameter: model.coil_stiffness     # N/m
+    node: plant_simulator
+    relative: true
+    distribution: normal                # x1 +- 0.1, cut to [0.7, 1.3]
+    mean: 1.0
+    std: 0.1
+    low: 0.7
+    high: 1.3
+  fbg_noise:
+    parameter: sensors.fbg_noise        # rad, standard deviation of each bend
+    node: plant_simulator
+    distribution: uniform
+    low: 0.0
+    high: 0.002
+  fbg_latency:
+    parameter: sensors.fbg_latency      # s, sample to publication (rounded to 1 ms steps)
+    distribution: uniform               # every node: the sensor schedule is shared
+    low: 0.0
+    high: 0.01
+trace_points: 250
+figures:
+  heatmap: [fbg_noise, fbg_latency]

@@ -1,0 +1,381 @@
+"""Running the node graph as processes: start, connect, record, monitor, stop.
+
+Used by launch_scripts/bringup.py (the user's entry point) and the graph tests.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from coil_deploy.app.progress import Progress
+from coil_deploy.contract.exit_codes import EXIT_BREAK, EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID
+from coil_deploy.contract.graph import WIRING, launches
+
+CONNECT_TIMEOUT_S = 60.0
+SETTLE_S = 1.0
+
+
+_domain_locks: dict[int, object] = {}
+
+
+def claim_domain_id(preferred: int | None = None) -> int:
+    """A ROS_DOMAIN_ID held for this process by a lock file, so that concurrent runs and
+    tests on this machine never share one. An id given by the user is kept (and locked
+    if free, so automatic picks avoid it); otherwise the first free one from 1..101."""
+    import fcntl
+    candidates = [preferred] if preferred is not None else \
+        [(os.getpid() + i) % 101 + 1 for i in range(101)]
+    for domain in candidates:
+        f = open(f'/tmp/coil_deploy_domain_{domain}.lock', 'w')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            if preferred is not None:
+                return preferred           # the user's choice stands; another run holds it
+            continue
+        _domain_locks[domain] = f          # held until this process exits
+        return domain
+    raise RuntimeError('no free ROS_DOMAIN_ID in 1..101')
+
+
+def release_domain_id(domain: int) -> None:
+    """Give a claimed ROS_DOMAIN_ID back (a test process runs many graphs one after the
+    other; 101 ids are not many)."""
+    f = _domain_locks.pop(domain, None)
+    if f is not None:
+        f.close()                          # closing releases the flock
+
+
+@dataclass
+class Result:
+    outcome: str = 'unknown'         # completed | break | unknown
+    failed: bool = False
+    invalid: bool = False
+    message: str = ''
+    wall_time: float = 0.0
+    sim_time: float = 0.0
+    exit_codes: dict = field(default_factory=dict)
+
+
+STOP_TIMEOUT_S = 20.0
+
+
+class GraphRun:
+    def __init__(self, scenario, scenario_files: Sequence[Path], out: Path,
+                 realtime: bool = False, record: bool = True) -> None:
+        self.scenario, self.files, self.out = scenario, list(scenario_files), Path(out)
+        self.realtime, self.record = realtime, record
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.lost: dict[str, int] = {}
+        self.context = None
+        self.executor = None
+        self.recorder = None
+        self.monitor = None
+        self._spin_thread = None
+
+    # -- processes ---------------------------------------------------------------------
+    def _start_processes(self) -> None:
+        logs = self.out / 'logs'
+        logs.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        for launch in launches(self.files, self.realtime, self.record):
+            log = open(logs / f'{launch.executable}.log', 'w')
+            self.procs[launch.executable] = subprocess.Popen(
+                launch.argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                start_new_session=True)
+            log.close()
+
+    def _dead(self) -> dict[str, int]:
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def _log_tail(self, name: str, lines: int = 3) -> str:
+        try:
+            text = (self.out / 'logs' / f'{name}.log').read_text().strip().splitlines()
+        except OSError:
+            return ''
+        return ' | '.join(text[-lines:])
+
+    def _stop_processes(self) -> dict[str, int]:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        # a node first waits (<= 2 s) until its messages are acknowledged, then exits
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        self.killed = []
+        for name, p in self.procs.items():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f'warning: {name} did not exit within {STOP_TIMEOUT_S:.0f} s of SIGINT: '
+                      'killed', file=sys.stderr)
+                self.killed.append(name)
+                p.kill()
+                p.wait()
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    # -- ROS side ----------------------------------------------------------------------
+    def _start_ros(self) -> None:
+        import rclpy
+        from coil_deploy.ros.monitor import Monitor
+        from rclpy.experimental import EventsExecutor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.monitor = Monitor(self.context, use_sim_time=not self.realtime)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.monitor)
+        if self.record:
+            from coil_deploy.ros.nodes.recorder import Recorder
+            self.recorder = Recorder(str(self.out / 'bag'), context=self.context,
+                                     use_sim_time=not self.realtime)
+            self.executor.add_node(self.recorder)
+        self._stop_spin = False
+        self._spin_thread = threading.Thread(target=self._spin, daemon=True)
+        self._spin_thread.start()
+
+    def _spin(self) -> None:
+        import rclpy
+        try:
+            while rclpy.ok(context=self.context) and not self._stop_spin:
+                self.executor.spin_once(timeout_sec=0.1)
+        except Exception as exc:
+            if not self._stop_spin:        # not the shutdown at the end: say so
+                print(f'error: the recorder/monitor executor stopped: '
+                      f'{type(exc).__name__}: {exc}', file=sys.stderr, flush=True)
+
+    def missing(self) -> list[str]:
+        """The endpoints of WIRING (and the recorder's) and the /plant/start service not
+        yet matched, readable; [] once the graph is connected."""
+        m = self.monitor
+        out = []
+        for topic, (pubs, subs) in WIRING.items():
+            if self.realtime and topic == '/clock':
+                continue
+            have_pubs = {i.node_name for i in m.get_publishers_info_by_topic(topic)}
+            have_subs = {i.node_name for i in m.get_subscriptions_info_by_topic(topic)}
+            want_subs = set(subs) | ({'recorder'} if self.record else set())
+            out += [f'{n} publishing {topic}' for n in sorted(set(pubs) - have_pubs)]
+            out += [f'{n} subscribing {topic}' for n in sorted(want_subs - have_subs)]
+        if not m.start_client.service_is_ready():
+            out.append('plant_simulator serving /plant/start')
+        return out
+
+    def _connected(self) -> bool:
+        return not self.missing()
+
+    def execute(self, interrupted: threading.Event, timeout: float | None = None) -> Result:
+        v = self.scenario.values
+        duration = v['scenario.duration'] + v['sim.post_break_duration']
+        limit = timeout if timeout is not None else 20.0 * duration + 60.0
+        res = Result()
+        self._start_processes()
+        self._start_ros()
+        t0 = time.monotonic()
+        while not self._connected():
+            dead = self._dead()
+            if dead:
+                return self._early_exit(res, dead)
+            if interrupted.is_set() or time.monotonic() - t0 > CONNECT_TIMEOUT_S:
+                res.failed = True
+                res.message = ('interrupted' if interrupted.is_set() else
+                               f'graph not connected after {CONNECT_TIMEOUT_S:.0f} s')
+                return res
+            time.sleep(0.05)
+        time.sleep(SETTLE_S)               # let every reader/writer pair match
+        if not self.monitor.start_plant():
+            res.failed, res.message = True, 'the plant refused to start'
+            return res
+        progress = Progress(v['scenario.name'], v['scenario.duration'], unit='s')
+        t_start = time.monotonic()
+        try:
+            while not self.monitor.finished.is_set():
+                progress(self.monitor.sim_time)
+                dead = self._dead()
+                if 'plant_simulator' in dead:
+                    res.failed = True
+                    res.message = 'the plant exited during the run: ' + ', '.join(
+                        f'{n} (exit {c}: {self._log_tail(n, 1)})' for n, c in dead.items())
+                    break
+                for n, c in dead.items():           # a lost node: the supervisor breaks
+                    if n not in self.lost:
+                        self.lost[n] = c
+                        print(f'warning: {n} exited (code {c}) during the run',
+                              file=sys.stderr)
+                if interrupted.is_set():
+                    res.failed, res.message = True, 'interrupted: graph stopped, bag kept'
+                    break
+                if time.monotonic() - t_start > limit:
+                    res.failed, res.message = True, f'wall-time limit {limit:.0f} s exceeded'
+                    break
+                time.sleep(0.02)
+        finally:
+            progress.done()
+        res.wall_time = time.monotonic() - t_start
+        if interrupted.is_set() and not self.monitor.finished.is_set():
+            # end the procedure at the plant first (it reports its last tick), then drain
+            # the recorder up to it, then stop the nodes: nothing in flight is lost
+            if self.monitor.stop_plant():
+                self.monitor.finished.wait(5.0)
+        self._drain()
+        res.sim_time = self.monitor.sim_time
+        res.outcome = self.monitor.outcome or ('interrupted' if interrupted.is_set()
+                                               else 'unknown')
+        return res
+
+    def _drain(self, timeout: float = 30.0) -> None:
+        """Wait until the recorder has written /clock up to the plant's final tick: the
+        plant may run up to sim.recorder_lag ahead, and stopping the nodes earlier would
+        lose what is still in flight."""
+        if self.recorder is None or self.realtime:
+            return
+        report = getattr(self.monitor, 'plant_report', None) or {}
+        if 'tick' not in report:
+            return
+        h_ns = int(round(self.scenario.values['sim.time_step'] * 1e9))
+        final_ns = int(report['tick']) * h_ns
+        deadline = time.monotonic() + timeout
+        while self.recorder.last_clock_ns < final_ns and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)                    # the same tick's other topics
+
+    def _early_exit(self, res: Result, dead: dict[str, int]) -> Result:
+        bad = {n: c for n, c in dead.items() if c == EXIT_INVALID}
+        if bad:
+            res.invalid = True
+            res.message = '; '.join(self._log_tail(n, 1) for n in bad)
+        else:
+            res.failed = True
+            res.message = 'node(s) exited at start-up: ' + ', '.join(
+                f'{n} (exit {c}: {self._log_tail(n)})' for n, c in dead.items())
+        return res
+
+    def shutdown(self) -> None:
+        codes = self._stop_processes()
+        self.exit_codes = codes
+        if self.recorder is not None:
+            # Each node waited for the recorder's acknowledgements before exiting; what was
+            # acknowledged may still be queued in the recorder's reader: write it all.
+            quiet_since, last, deadline = time.monotonic(), -1, time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                total = sum(self.recorder.counts.values()) + self.recorder.duplicates
+                if total != last:
+                    quiet_since, last = time.monotonic(), total
+                elif time.monotonic() - quiet_since > 0.3:
+                    break
+                time.sleep(0.02)
+            self.recorder.close()
+        if self.executor is not None:
+            self._stop_spin = True
+            self._spin_thread.join(timeout=2.0)
+            self.executor.shutdown(timeout_sec=2.0)
+        if self.context is not None:
+            import rclpy
+            rclpy.try_shutdown(context=self.context)
+
+    # -- summary -------------------------------------------------------------------------
+    def published_messages(self) -> dict:
+        """What each node said it published (its last log line, nodes.common
+        .flush_publishers), and the totals per topic; nodes that did not exit cleanly
+        are missing."""
+        import json
+        per_node, total = {}, {}
+        for name in self.procs:
+            try:
+                lines = (self.out / 'logs' / f'{name}.log').read_text().splitlines()
+            except OSError:
+                continue
+            for line in reversed(lines):
+                if line.startswith('published messages: '):
+                    per_node[name] = json.loads(line[len('published messages: '):])
+                    for t, n in per_node[name]['counts'].items():
+                        total[t] = total.get(t, 0) + n
+                    break
+        return {'nodes': per_node, 'total': total} if per_node else {}
+
+    def summarise(self, res: Result) -> dict | None:
+        from coil_deploy.analysis.graph_summary import summary_from_bag
+        v = self.scenario.values
+        mode = 'realtime' if self.realtime else 'lockstep'
+        extra = {'scenario_files': [str(p) for p in self.files],
+                 'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
+                 'exit_codes': getattr(self, 'exit_codes', {}),
+                 'failure': res.message if res.failed else None,
+                 'lost_nodes': dict(self.lost),
+                 'killed_at_stop': list(getattr(self, 'killed', []))}
+        published = self.published_messages()
+        if published:
+            extra['published_messages'] = published
+        if self.recorder is not None:
+            extra['recorded_messages'] = dict(self.recorder.counts)
+            extra['repeats_dropped'] = self.recorder.duplicates
+            unreported = sorted(set(self.procs) - set(published.get('nodes', {})))
+            if not published:
+                pass                        # the nodes run elsewhere (start_plant)
+            elif not unreported:
+                # reliable topics: every message a node published (re-sends apart) is in
+                # the bag. Not counted when a node did not report (killed: what it had
+                # not yet delivered is gone with it)
+                rec = self.recorder.counts
+                extra['messages_lost'] = {t: n - rec[t] for t, n in published['total'].items()
+                                          if t in rec and n > rec[t]}
+                # more in the bag than the nodes published: another publisher on the topic
+                extra['messages_from_elsewhere'] = {
+                    t: rec[t] - published['total'].get(t, 0) for t in rec
+                    if rec[t] > published['total'].get(t, 0)}
+            else:
+                extra['messages_lost'] = None
+                extra['unreported_nodes'] = unreported
+            extra['latency'] = self.monitor.latency_stats()
+            return summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
+                                    extra)
+        return {'scenario': v['scenario.name'], 'mode': mode, 'outcome': res.outcome,
+                'break': self.monitor.break_info(), 'wall_time_s': res.wall_time,
+                'simulated_time_s': res.sim_time,
+                'real_time_factor': res.sim_time / res.wall_time if res.wall_time else None,
+                **extra}
+
+
+def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: bool,
+               report: bool, interrupted: threading.Event) -> int:
+    """After a graph run: summary.json, the report, the outcome line, the exit code
+    (0 completed, 3 break, 1 failure or interrupted). Shared by bringup.py and
+    start_plant (the graph started elsewhere)."""
+    import json
+    from coil_deploy.core.params.resolved import FILE_NAME, write_resolved_scenario
+    v = scenario.values
+    write_resolved_scenario(scenario, out / FILE_NAME)
+    summary = run.summarise(result)
+    if summary is not None:
+        (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    if record and report and summary is not None:
+        try:
+            from coil_deploy.analysis.growth_report import write_growth_report
+            from coil_deploy.analysis.figures import SceneModel, write_report
+            write_report(out / 'bag', out / 'report', f_star=v['force.target'],
+                         f_max=v['force.max'],
+                         eps=v['base.epsilon'] if v['base.enabled'] else None,
+                         model=SceneModel.from_scenario(scenario, str(out / FILE_NAME)))
+            write_growth_report(scenario, out / 'report')   # Figs. 2-10, 2-11 (geometric)
+        except Exception as exc:          # the run's outcome stands without its figures
+            print(f'warning: report failed: {exc}', file=sys.stderr)
+    if result.failed:
+        print(f'error: {result.message}', file=sys.stderr)
+        return EXIT_FAILURE
+    line = f"{v['scenario.name']}: {summary['outcome'] if summary else result.outcome}"
+    if summary and summary.get('break'):
+        line += f" at t = {summary['break']['time']:.3f} s ({summary['break']['reason']})"
+    if summary and summary.get('real_time_factor'):
+        line += f"; {summary['real_time_factor']:.2f}x real time ({summary['mode']})"
+    print(line)
+    print(f'outputs in {out}/ (bag/, summary.json, report/, logs/)')
+    if interrupted.is_set():
+        return EXIT_FAILURE
+    return EXIT_BREAK if result.outcome == 'break' else EXIT_COMPLETED

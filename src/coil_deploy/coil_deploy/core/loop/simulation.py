@@ -1,0 +1,272 @@
+"""In-process closed loop: plant, operator, growth estimator, both controllers, supervisor.
+
+The data flow per control tick k (every P = 1 / (rate h) physics ticks) is the lockstep
+contract of the node graph, so that both give the same numbers:
+
+* the plant publishes the sensor samples due at k (taken at k - latency) and its truth;
+* every node computes at k from the plant's sensors of tick k and from the other nodes'
+  outputs of the previous control tick k - P (initial values at k = 0); this
+  one-period delay on node-to-node edges lets all nodes run in parallel in the graph;
+* the plant applies the commands stamped k (torque, wdot, injection) and the
+  supervisor's status of k (a break stops injection and base motion at once), then
+  integrates P ticks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Protocol
+
+from coil_deploy.core.control.base import BaseCommand, base_controller_from_values
+from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule, growth_from_values
+from coil_deploy.core.control.joint import JointCommand, JointController
+from coil_deploy.core.model.catheter import Model, model_from_values
+from coil_deploy.core.loop.schedule import Schedule
+from coil_deploy.core.loop.steps import (BaseStep, FBG, FLUORO, GROWTH, GrowthStep, INJECTION,
+                                         JointStep, OperatorStep, REGION_PERIOD_S, STATUS,
+                                         TIP_TARGET, DIAGNOSTICS_PERIOD_S, DIAGNOSTICS,
+                                         FORCE_ESTIMATE, JOINT_TARGETS, MARKERS, TORQUE, WDOT,
+                                         DELTA_W)
+from coil_deploy.contract.wire import supervisor_status
+from coil_deploy.core.params.table import Scenario, scenario_for_node
+from coil_deploy.core.plant.physics import Plant, plant_from_values
+from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
+
+
+class Sink(Protocol):
+    """Receives every sample the graph would publish (topic, tick, payload): the payloads
+    of core/loop/steps.py, encoded by bag/encoders.py."""
+
+    def emit(self, topic: str, tick: int, payload: Any) -> None: ...
+
+
+@dataclass
+class Trace:
+    """Time series kept for the summary (one entry per control tick)."""
+
+    t: list = field(default_factory=list)
+    f_e: list = field(default_factory=list)
+    f_est: list = field(default_factory=list)
+    w: list = field(default_factory=list)
+    wdot: list = field(default_factory=list)
+    delta_w: list = field(default_factory=list)
+    tip: list = field(default_factory=list)
+    target: list = field(default_factory=list)
+    bends: list = field(default_factory=list)
+    bend_targets: list = field(default_factory=list)
+    t_c: list = field(default_factory=list)
+    sigma_min: list = field(default_factory=list)
+
+
+@dataclass
+class Outcome:
+    completed: bool
+    break_time: float | None
+    break_reason: str
+    ticks: int
+    wall_time: float
+    trace: Trace
+
+
+class NodeSet:
+    """The five node cores and the operator, built from one scenario (one per node view)."""
+
+    def __init__(self, scenario: Scenario, growth_profile: Callable[[float], float] | None = None,
+                 plant_profile: Callable[[float], float] | None = None,
+                 base_profile: Callable[[float], float] | None = None) -> None:
+        views = {n: scenario_for_node(scenario, n) for n in (
+            'plant_simulator', 'joint_controller', 'base_controller', 'growth_estimator',
+            'safety_supervisor', 'operator_console')}
+        self.values = views['plant_simulator']
+        self.models: dict[str, Model] = {n: model_from_values(v) for n, v in views.items()}
+        pv = views['plant_simulator']
+        self.h = pv['sim.time_step']
+        self.period = int(round(1.0 / (pv['control.rate'] * self.h)))
+        self.duration_ticks = int(round(pv['scenario.duration'] / self.h))
+        self.post_break_ticks = int(round(pv['sim.post_break_duration'] / self.h))
+        self.plant: Plant = plant_from_values(
+            pv, self.models['plant_simulator'],
+            growth_from_values(pv, plant_profile or growth_profile))
+        gv = views['growth_estimator']
+        self.estimator: CoilGrowth = growth_from_values(gv, growth_profile)
+        self.schedule_op = InjectionSchedule.from_values(views['operator_console'])
+        jv = views['joint_controller']
+        self.joint = JointController(self.models['joint_controller'], jv['force.target'])
+        bv = views['base_controller']
+        self.region_base = FeasibleRegion(self.models['base_controller'],
+                                          bv['base.centre_line_cuts'])
+        # beta* from the base controller's own view of the growth (as its node does)
+        max_rate = max_growth_rate(bv, base_profile or growth_profile)
+        self.base = base_controller_from_values(bv, self.models['base_controller'],
+                                                self.region_base, max_rate)
+        sv = views['safety_supervisor']
+        self.region_sup = FeasibleRegion(self.models['safety_supervisor'],
+                                         sv['base.centre_line_cuts'])
+        self.supervisor = supervisor_from_values(sv, self.models['safety_supervisor'],
+                                                 self.region_sup)
+        self.views = views
+        # The control nodes' step objects, each built from its own node's view, as the
+        # nodes build them (ros/nodes/*.py)
+        sched = {n: Schedule.from_values(views[n]) for n in views}
+        self.schedule = sched['plant_simulator']
+        self.operator_step = OperatorStep(sched['operator_console'], self.schedule_op)
+        self.growth_step = GrowthStep(sched['growth_estimator'], self.estimator)
+        self.joint_step = JointStep(sched['joint_controller'], self.models['joint_controller'],
+                                    self.joint, jv['growth.initial_helix_length'])
+        self.base_step = BaseStep(sched['base_controller'], self.region_base, self.base)
+
+
+def max_growth_rate(values: Mapping[str, Any], profile: Callable[[float], float] | None
+                    ) -> float:
+    """max_t r_t for beta* (Eq. 4-34): the injection rate times the largest sin(phi)."""
+    tau = values['operator.injection_rate']
+    if values['growth.source'] == 'geometric' and profile is not None:
+        return tau * float(getattr(profile, 'max_ratio', 1.0))
+    return tau * values['growth.rate_ratio']
+
+
+def run(scenario: Scenario, sink: Sink | None = None,
+        progress: Callable[[float], None] | None = None,
+        growth_profile: Callable[[float], float] | None = None,
+        plant_profile: Callable[[float], float] | None = None,
+        base_profile: Callable[[float], float] | None = None) -> Outcome:
+    """Run the scenario to its end (or a break plus ``sim.post_break_duration``).
+
+    The profiles are sin(phi)(s) of geometric growth for the estimator, the plant and the
+    base controller (each node's own view; None: constant growth)."""
+    nodes = NodeSet(scenario, growth_profile, plant_profile, base_profile)
+    plant, sup = nodes.plant, nodes.supervisor
+    steps = (nodes.operator_step, nodes.growth_step, nodes.joint_step, nodes.base_step)
+    model = nodes.models['joint_controller']
+    P, h = nodes.period, nodes.h
+    emit = sink.emit if sink is not None else None
+    trace = Trace()
+    region_every = max(1, int(round(REGION_PERIOD_S / (P * h)))) * P
+    diag_every = max(1, int(round(DIAGNOSTICS_PERIOD_S / (P * h)))) * P
+
+    sensors: dict[str, dict[int, Any]] = {FBG: {}, FLUORO: {}}     # stamp tick -> values
+    last_fbg = last_fluoro = None
+    # The previous control tick's outputs of every node (what a node reads at tick k)
+    published: dict[str, Any] = {}
+    prev_broken = False
+    prev_commands: tuple[float, ...] = ()
+    end_tick = nodes.duration_ticks
+    break_tick = None
+    t0 = time.perf_counter()
+    if emit:
+        emit('/safety/break', 0, False)
+    k = 0
+    while True:
+        sensed = plant.sense()
+        # The supervisor checks every sample on arrival (its node does the same); a break
+        # decided here is stamped with the next control tick, whose verdict carries it.
+        t_next = -(-k // P) * P * h
+        if 'fbg' in sensed:
+            last_fbg = sensed['fbg']
+            sensors[FBG][last_fbg.tick] = last_fbg.values
+            sup.sensor_sample(FBG, last_fbg.tick * h, last_fbg.values, t_next)
+            if emit:
+                emit(FBG, last_fbg.tick, last_fbg.values)
+        if 'fluoro' in sensed:
+            last_fluoro = sensed['fluoro']
+            sensors[FLUORO][last_fluoro.tick] = last_fluoro.values
+            sup.sensor_sample(FLUORO, last_fluoro.tick * h, last_fluoro.values, t_next)
+            if emit:
+                emit(FLUORO, last_fluoro.tick, last_fluoro.values)
+        if k % P == 0:
+            t = k * h
+            truth = plant.truth()
+            if emit:
+                emit('/clock', k, None)
+                emit('/plant/contact_force', k, (truth['F_e'], *truth['u']))
+                emit('/plant/tip_position', k, truth['tip'])
+            # Every control node computes tick k from the inputs it requires (steps.py)
+            outputs: dict[str, Any] = {}
+            for step in steps:
+                out = step.step(k, {topic: _reading(topic, tick, sensors, published,
+                                                    prev_broken)
+                                    for topic, tick in step.requirements(k)})
+                if emit:
+                    for topic, payload in out.items():
+                        # node diagnostics are graph-only (the in-process bag carries the
+                        # supervisor's, as it always has)
+                        if topic != DIAGNOSTICS:
+                            emit(topic, k, payload)
+                outputs.update((topic, payload) for topic, payload in out.items()
+                               if topic != DIAGNOSTICS)
+            # The supervisor on the sensors of k and the node outputs of k - P
+            bends = last_fbg.values if last_fbg else None
+            w_meas = last_fluoro.values[0] if last_fluoro else None
+            if bends is not None and w_meas is not None:
+                growth_prev = published.get(GROWTH)
+                force_prev = published.get(FORCE_ESTIMATE)
+                sin = SupervisorInputs(
+                    t=t, bends=bends, w=w_meas,
+                    t_c=growth_prev[0] if growth_prev else nodes.joint_step.t_c0,
+                    force_estimate=force_prev[0] if force_prev else 0.0,
+                    commands=prev_commands)
+                sup.stale(t, t)                  # sim time: the newest sample's stamp
+                status = sup.update(sin)
+            else:
+                status = sup.state
+            broken_now = status.broken
+            if emit:
+                emit('/safety/status', k, (status.broken, status.reason))
+                if broken_now and not prev_broken:
+                    emit('/safety/break', k, True)
+                if k % region_every == 0:
+                    emit(MARKERS, k, ('scene', {'plant': plant, 'region': nodes.region_base,
+                                                'w': plant.w}))
+                if k % diag_every == 0 or (broken_now and not prev_broken):
+                    emit(DIAGNOSTICS, k, [supervisor_status(status.broken, status.reason)])
+            # Trace for the summary
+            commanded = FORCE_ESTIMATE in outputs        # the joint controller had sensors
+            trace.t.append(t)
+            trace.f_e.append(truth['F_e'])
+            trace.f_est.append(outputs[FORCE_ESTIMATE][0] if commanded else 0.0)
+            trace.w.append(plant.w)
+            trace.wdot.append(outputs[WDOT])
+            trace.delta_w.append(outputs.get(DELTA_W, math.nan))
+            trace.tip.append(truth['tip'])
+            trace.target.append(outputs.get(TIP_TARGET, (math.nan, math.nan)))
+            trace.bends.append(bends if bends else (math.nan, math.nan))
+            trace.bend_targets.append(outputs.get(JOINT_TARGETS, (math.nan, math.nan)))
+            trace.t_c.append(plant.growth.state.t_c)
+            # Plant applies the commands of tick k and the status of tick k
+            plant.command(tau=outputs[TORQUE], wdot=outputs[WDOT],
+                          injection=outputs[INJECTION])
+            if broken_now and not plant.stopped:
+                plant.stop()
+                break_tick = k
+                end_tick = min(end_tick, k + nodes.post_break_ticks)
+            published, prev_broken = outputs, broken_now
+            prev_commands = ((tuple(outputs[TORQUE]) if commanded else ())
+                             + (outputs[WDOT], outputs[INJECTION]))
+            if progress and k % (50 * P) == 0:
+                progress(k / max(1, end_tick))
+            if k >= end_tick:
+                break
+        n = plant.next_event(P)
+        plant.advance(n)
+        k += n
+        if not plant.finite():
+            raise FloatingPointError(f'plant state became non-finite at t = {k * h:.4f} s')
+    wall = time.perf_counter() - t0
+    st = sup.state
+    return Outcome(completed=break_tick is None, break_time=st.time if st.broken else None,
+                   break_reason=st.reason, ticks=k, wall_time=wall, trace=trace)
+
+
+def _reading(topic: str, tick: int, sensors: dict, published: dict, broken: bool) -> Any:
+    """What a node reads of ``topic`` at stamp ``tick``: a sensor sample, the verdict, or
+    the previous control tick's output (as its carrier in ros/ decodes it)."""
+    if topic in sensors:
+        values = sensors[topic][tick]
+        return values if topic == FBG else values[0]
+    if topic == STATUS:
+        return broken
+    payload = published[topic]
+    return payload[0] if topic == GROWTH else payload

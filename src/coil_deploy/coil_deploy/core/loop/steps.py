@@ -1,0 +1,293 @@
+"""The step objects of the control nodes: each node's logic once, for every driver.
+
+A step declares what it needs for control tick k (``requirements(k)``: input topic and
+the stamp tick of the sample it must hold) and computes that tick (``step(k, inputs)``:
+the inputs it asked for, decoded; returns {output topic: payload}). It holds its own
+explicit state, reads no clock and knows nothing of rclpy: core/loop/simulation.py
+schedules the steps in the lockstep order in one process, the rclpy nodes (ros/) carry
+their messages; both therefore compute the same numbers (the lockstep contract).
+
+Lockstep data flow at control tick k (P physics ticks per control tick): the plant's
+newest sensor samples published by k, the other nodes' outputs of k - P (initial values
+at k = 0), the supervisor's verdict of k - P (no break at k = 0).
+
+Realtime drivers call the same ``step`` with the newest inputs (``latest``) and k the
+tick of the sample being answered (joint, base) or of the wall time (timer nodes).
+
+Payloads (what the per-topic encoders of bag/encoders.py turn into messages):
+
+=============================== ===============================================
+/catheter/tendon_torque_cmd     (tau1, tau2) N m
+/controller/tip_target          (x*, y*) m
+/controller/joint_targets       (dq1*, dq2*) rad
+/contact/force_estimate         (F_e,est, ux, uy)
+/catheter/base_velocity_cmd     wdot m/s
+/constraints/centre_line_error  Delta_w m
+/constraints/feasible_region    polygon points [(x, y), ...] of C_join
+/coil/injection_rate_cmd        tau_in m/s
+/coil/growth                    (t_c, m_c, r_t, r_m)
+/visualization/markers          ('target', (x*, y*))
+/diagnostics                    [status entries] (wire.status_entry)
+=============================== ===============================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+from coil_deploy.contract.wire import status_entry
+from coil_deploy.core.control.base import BaseController
+from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.control.joint import JointController
+from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule
+from coil_deploy.core.loop.schedule import Schedule
+from coil_deploy.core.model.catheter import Model
+
+FBG = '/fbg/joint_states'
+FLUORO = '/fluoro/base_displacement'
+STATUS = '/safety/status'
+GROWTH = '/coil/growth'
+INJECTION = '/coil/injection_rate_cmd'
+TORQUE = '/catheter/tendon_torque_cmd'
+TIP_TARGET = '/controller/tip_target'
+JOINT_TARGETS = '/controller/joint_targets'
+FORCE_ESTIMATE = '/contact/force_estimate'
+WDOT = '/catheter/base_velocity_cmd'
+DELTA_W = '/constraints/centre_line_error'
+REGION = '/constraints/feasible_region'
+MARKERS = '/visualization/markers'
+DIAGNOSTICS = '/diagnostics'
+
+REGION_PERIOD_S = 0.1        # C_join polygon and markers: 10 Hz (they change slowly)
+DIAGNOSTICS_PERIOD_S = 1.0   # each node's periodic status
+
+
+def every(period_s: float, schedule: Schedule) -> int:
+    """How many control ticks make ``period_s`` (at least one)."""
+    return max(1, int(round(period_s / (schedule.period * schedule.h))))
+
+
+def finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+# A controller never computes from a sample that cannot be a measurement (the supervisor
+# breaks on it, core/safety/sensor_checks.py): it holds the last plausible one instead,
+# so its outputs stay finite and bounded. The limits are physical, not tuning: a relative
+# bend beyond pi, a base displacement beyond the 1 m the scenario range allows.
+def plausible_bends(bends) -> bool:
+    return len(bends) == 2 and all(math.isfinite(b) and abs(b) <= math.pi for b in bends)
+
+
+def plausible_w(w: float) -> bool:
+    return math.isfinite(w) and abs(w) <= 1.0
+
+
+class Plausible:
+    """The last plausible value of one input, and what was refused last."""
+
+    def __init__(self, check: Callable[[Any], bool]) -> None:
+        self.check, self.value, self.refused = check, None, None
+
+    def __call__(self, value):
+        if self.check(value):
+            self.value, self.refused = value, None
+            return value
+        self.refused = value
+        return self.value
+
+
+@dataclass
+class Step:
+    """Base of the control steps: the schedule and the verdict input they all share."""
+
+    schedule: Schedule
+
+    name = ''
+
+    def __post_init__(self) -> None:
+        self.diag_every = every(DIAGNOSTICS_PERIOD_S, self.schedule)
+
+    def previous(self, k: int) -> int | None:
+        return self.schedule.previous(k)
+
+    def status_need(self, k: int) -> list[tuple[str, int]]:
+        prev = self.previous(k)
+        return [] if prev is None else [(STATUS, prev)]
+
+    @staticmethod
+    def broken(inputs: Mapping[str, Any]) -> bool:
+        """The verdict of the tick before (none at the first tick: no break)."""
+        return bool(inputs.get(STATUS, False))
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        raise NotImplementedError
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def diagnostics(self, level: int, message: str, values=()) -> list:
+        return [status_entry(self.name, level, message, values)]
+
+
+class OperatorStep(Step):
+    """The operator's injection schedule (Algorithm 1 inputs): tau_in on [start, stop),
+    zero from the moment the operator learns of a break (the operator takes over)."""
+
+    name = 'operator_console'
+
+    def __init__(self, schedule: Schedule, injection: InjectionSchedule) -> None:
+        super().__init__(schedule)
+        self.injection = injection
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        return self.status_need(k)
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        return {INJECTION: 0.0 if self.broken(inputs) else self.injection.rate_at(k)}
+
+
+class GrowthStep(Step):
+    """Coil growth t_c, m_c from the injection rate (Eqs. 2-34, 2-35, A-5); it integrates
+    the interval since the tick it computed last with the rate commanded then."""
+
+    name = 'growth_estimator'
+
+    def __init__(self, schedule: Schedule, growth: CoilGrowth) -> None:
+        super().__init__(schedule)
+        self.growth = growth
+        self.last_tick: int | None = None
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        prev = self.previous(k)
+        return [] if prev is None else [(INJECTION, prev), (STATUS, prev)]
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        if self.last_tick is not None and k > self.last_tick:   # [last, k) (Eq. 2-34)
+            self.growth.set_rate(0.0 if self.broken(inputs) else inputs.get(INJECTION) or 0.0)
+            self.growth.advance((k - self.last_tick) * self.schedule.h)
+        self.last_tick = k
+        s = self.growth.state
+        out: dict[str, Any] = {GROWTH: (s.t_c, s.m_c, s.r_t, s.r_m)}
+        if (k // self.schedule.period) % self.diag_every == 0:
+            out[DIAGNOSTICS] = self.diagnostics(0, 'ok', [
+                ('t_c_m', f'{s.t_c:.6f}'), ('injected_m', f'{s.injected:.6f}')])
+        return out
+
+
+class JointStep(Step):
+    """Augmented energy-shaping joint control (Eq. 3-18, corrected) on the FBG bends and
+    the measured w, with the growth estimator's t_c of the tick before. Before the first
+    sensor samples (and while none is plausible) the torque is held (zero at start)."""
+
+    name = 'joint_controller'
+
+    def __init__(self, schedule: Schedule, model: Model, controller: JointController,
+                 t_c0: float) -> None:
+        super().__init__(schedule)
+        self.model, self.controller, self.t_c0 = model, controller, t_c0
+        self.marker_every = every(REGION_PERIOD_S, schedule)
+        self.last_tau = (0.0, 0.0)
+        self.good_bends, self.good_w = Plausible(plausible_bends), Plausible(plausible_w)
+        self.last_level = 0
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        s, prev = self.schedule, self.previous(k)
+        need = [(FBG, s.fbg_tick(k)), (FLUORO, s.fluoro_tick(k))] if s.sensors_at(k) else []
+        if prev is not None:
+            need += [(GROWTH, prev), (STATUS, prev)]
+        return need
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        bends, w = inputs.get(FBG), inputs.get(FLUORO)
+        if bends is None or w is None:
+            return {TORQUE: self.last_tau}                  # no sensors yet: hold
+        t_c = inputs.get(GROWTH)
+        t_c = self.t_c0 if t_c is None else t_c
+        broken = self.broken(inputs)
+        m = self.model
+        bends, w = self.good_bends(bends), self.good_w(w)
+        if bends is None or w is None:                      # nothing plausible yet: hold
+            return {TORQUE: self.last_tau}
+        q1 = m.q0 + bends[0]
+        jc = self.controller.update(q1, q1 + bends[1], w, t_c, broken)
+        if finite(*jc.tau):
+            self.last_tau = jc.tau
+            level, text = 0, 'ok'
+        else:
+            level, text = 2, f'non-finite torque {jc.tau} refused; holding {self.last_tau}'
+        refused = self.good_bends.refused or self.good_w.refused
+        if refused is not None:
+            level, text = 2, (f'implausible sensor sample {refused} ignored: the last '
+                              'plausible one held')
+        if jc.ik is not None and not jc.ik.reachable:
+            level, text = 2, (f'target unreachable by {jc.ik.distance * 1e3:.2f} mm: '
+                              'nearest reachable configuration used')
+        out: dict[str, Any] = {
+            TORQUE: self.last_tau, TIP_TARGET: jc.target,
+            JOINT_TARGETS: (jc.q_star[0] - m.q0, jc.q_star[1] - jc.q_star[0]),
+            FORCE_ESTIMATE: (jc.force_estimate, *jc.force_direction)}
+        n = k // self.schedule.period
+        if n % self.marker_every == 0:
+            out[MARKERS] = ('target', jc.target)
+        if n % self.diag_every == 0 or level != self.last_level:
+            self.last_level = level
+            out[DIAGNOSTICS] = self.diagnostics(level, text, [
+                ('force_estimate_N', f'{jc.force_estimate:.6f}'),
+                ('targets_frozen', 'true' if broken else 'false')])
+        self.last_command = jc
+        return out
+
+
+class BaseStep(Step):
+    """Constraint preservation (Eq. 4-22, corrected): the base velocity from the measured
+    w and the joint controller's tip target of the tick before; zero on a break."""
+
+    name = 'base_controller'
+
+    def __init__(self, schedule: Schedule, region: FeasibleRegion,
+                 controller: BaseController) -> None:
+        super().__init__(schedule)
+        self.region, self.controller = region, controller
+        self.region_every = every(REGION_PERIOD_S, schedule)
+        self.last_wdot = 0.0
+        self.good_w = Plausible(plausible_w)
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        s, prev = self.schedule, self.previous(k)
+        need = [(FLUORO, s.fluoro_tick(k))] if s.sensors_at(k) else []
+        if prev is not None:
+            need.append((STATUS, prev))
+            if s.sensors_at(prev):              # the joint controller published x* then
+                need.append((TIP_TARGET, prev))
+        return need
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        w, target = inputs.get(FLUORO), inputs.get(TIP_TARGET)
+        if w is None:
+            return {WDOT: 0.0}                  # no sensors yet: stand still
+        broken = self.broken(inputs)
+        w = self.good_w(w)
+        if target is not None and not finite(*target):
+            target = None                       # a non-finite target is no target
+        if w is None:                           # nothing plausible yet: stand still
+            return {WDOT: 0.0}
+        bc = self.controller.update(k * self.schedule.h, w, target, broken)
+        wdot = bc.wdot if finite(bc.wdot) else self.last_wdot
+        if not broken and finite(bc.wdot):
+            self.last_wdot = wdot
+        out: dict[str, Any] = {WDOT: 0.0 if broken else wdot}
+        if finite(bc.delta_w):
+            out[DELTA_W] = bc.delta_w
+        n = k // self.schedule.period
+        if n % self.region_every == 0:
+            out[REGION] = self.region.points_at(w)
+        if n % self.diag_every == 0:
+            out[DIAGNOSTICS] = self.diagnostics(
+                0 if finite(bc.wdot) else 2, 'ok' if finite(bc.wdot) else
+                'non-finite wdot refused', [('delta_w_m', f'{bc.delta_w:.6g}'),
+                                            ('wdot_m_s', f'{wdot:.6g}')])
+        self.last_command = bc
+        return out

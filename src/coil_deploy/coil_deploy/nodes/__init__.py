@@ -1,1 +1,0 @@
-"""Thin rclpy nodes: messages in, core call, messages out."""

@@ -1,0 +1,99 @@
+"""The orchestrator's own node: progress, outcome, break, latency; starts the plant."""
+
+from __future__ import annotations
+
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from coil_deploy.ros.common import qos, stamp_ns, topic_qos
+from coil_deploy.contract.topics import BY_NAME
+
+
+class Monitor(Node):
+    def __init__(self, context, use_sim_time: bool) -> None:
+        super().__init__('bringup_monitor', context=context, parameter_overrides=[
+            Parameter('use_sim_time', value=False)])
+        self.finished = threading.Event()
+        self.outcome: str | None = None
+        self.sim_time = 0.0
+        self.t0_ns: int | None = None
+        self.break_record: dict | None = None
+        self.latencies: list[float] = []
+        self.realtime = not use_sim_time
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                 topic_qos('/diagnostics'))
+        if self.realtime:           # latency of every command: its stamp vs its arrival
+            self.create_subscription(JointState, '/catheter/tendon_torque_cmd',
+                                     self._on_torque,
+                                     qos(BY_NAME['/catheter/tendon_torque_cmd'].role))
+        else:                       # progress only: /clock at 10 Hz would do, keep cheap
+            self.create_subscription(Clock, '/clock', self._on_clock, topic_qos('/clock'))
+        self.start_client = self.create_client(Trigger, '/plant/start')
+        self.stop_client = self.create_client(Trigger, '/plant/stop')
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    def _on_torque(self, msg: JointState) -> None:
+        if self.realtime:
+            stamp = stamp_ns(msg)
+            now = self.get_clock().now().nanoseconds
+            if self.t0_ns is None:
+                self.t0_ns = stamp
+            self.sim_time = (stamp - self.t0_ns) * 1e-9
+            self.latencies.append((now - stamp) * 1e-6)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            kv = {v.key: v.value for v in st.values}
+            if st.name == 'plant_simulator' and kv.get('finished') == 'true':
+                self.outcome = kv.get('outcome', 'unknown')
+                self.plant_report = kv
+                self.finished.set()
+            if st.name == 'safety_supervisor' and kv.get('broken') == 'true' \
+                    and self.break_record is None:
+                self.break_record = {'time': stamp_ns(msg) * 1e-9, 'reason': kv.get(
+                    'reason', st.message)}
+
+    def break_info(self) -> dict | None:
+        return self.break_record
+
+    def stop_plant(self, timeout: float = 5.0) -> bool:
+        """Ask the plant to end the procedure now (an interrupted run): it stops injection
+        and base motion and reports its final tick, so the recorder can be drained."""
+        return self._call(self.stop_client, timeout)
+
+    def start_plant(self, timeout: float = 10.0) -> bool:
+        return self._call(self.start_client, timeout)
+
+    def _call(self, client, timeout: float) -> bool:
+        future = client.call_async(Trigger.Request())
+        done = threading.Event()
+        future.add_done_callback(lambda f: done.set())
+        if not done.wait(timeout):
+            return False
+        return bool(future.result() and future.result().success)
+
+    def latency_stats(self) -> dict | None:
+        """Realtime: sensor-to-command latency as the plant measured it (receive time of
+        the torque command minus the FBG sample's stamp) and its late ticks; and as seen
+        here (the orchestrator's process, which also records: an upper bound)."""
+        kv = getattr(self, 'plant_report', {}) or {}
+        at_plant = {k: float(kv[k]) for k in ('latency_p50_ms', 'latency_p99_ms',
+                                              'latency_max_ms', 'commands',
+                                              'late_tick_fraction') if k in kv}
+        if not self.latencies:
+            return at_plant or None
+        import numpy as np
+        a = np.asarray(self.latencies)
+        return {'at_plant': at_plant,
+                'at_orchestrator': {'samples': int(a.size),
+                                    'p50_ms': float(np.percentile(a, 50)),
+                                    'p99_ms': float(np.percentile(a, 99)),
+                                    'max_ms': float(a.max())}}

@@ -1,0 +1,468 @@
+"""plant_simulator: the patient and the robot (core.plant), at 1 kHz RK4.
+
+Publishes the sensors (FBG bends, fluoroscopic w) at their rates with their latency and
+noise, the ground truth, markers, and in lockstep /clock. Subscribes the commands and
+the supervisor. Lockstep: after publishing control tick k it waits until the torque,
+base velocity, injection and supervisor status stamped k have arrived, applies them and
+integrates to the next control tick. Realtime: a wall timer integrates the ticks due,
+commands held between arrivals. A break (or, in realtime, a silent supervisor: the
+dead-man's switch) stops injection and base motion at once.
+"""
+
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Header
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.node import Node
+
+from coil_deploy.contract import wire
+from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.growth.rate import growth_from_values
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.plant.physics import plant_from_values
+from coil_deploy.core.growth.source import profile_for_node
+from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_parameters,
+                                      joint_values, qos, repeating, run_node, status_broken,
+                                      subscribe, tick_of, topic_qos, vector_values)
+from coil_deploy.contract.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
+                                LIVELINESS_LEASE_S, RECORDER_PROGRESS)
+from coil_deploy.core.loop.schedule import Schedule
+from coil_deploy.bag.markers import RclpyBackend, markers_from_plant
+
+NAME = 'plant_simulator'
+MARKER_PERIOD_S = 0.1
+
+
+class PlantSimulator(Node):
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__(NAME, **node_kwargs)
+        v = declare_scenario_parameters(self, NAME)
+        self.realtime = declare_mode(self)
+        self.values = v
+        self.model = model_from_values(v)
+        self.plant = plant_from_values(v, self.model,
+                                       growth_from_values(v, profile_for_node(v, NAME)))
+        self.sched = Schedule.from_values(v)
+        self.P = self.sched.period
+        self.h_ns = self.sched.h_ns
+        self.end_tick = int(round(v['scenario.duration'] / v['sim.time_step']))
+        self.post_break = int(round(v['sim.post_break_duration'] / v['sim.time_step']))
+        self.region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
+        self.marker_every = max(1, int(round(MARKER_PERIOD_S / (self.P * self.sched.h)))) \
+            * self.P
+        self.backend = RclpyBackend()
+        q = topic_qos
+        self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
+            ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
+            ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
+            ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray))}
+        if not self.realtime:
+            self.pub['/clock'] = self._timed(self.create_publisher(Clock, '/clock', q('/clock')), '/clock')
+        self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
+        subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
+        subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
+        subscribe(self, '/coil/injection_rate_cmd', self._on_injection)
+        # the dead-man's switch: the supervisor's verdicts carry a liveliness lease
+        subscribe(self, '/safety/status', self._on_status, self._on_supervisor_liveliness)
+        self.supervisor_alive = False
+        self.supervisor_lost_lease: float | None = None     # since when
+        self.flaps = 0                      # leases missed and regained
+        self.held: set[int] = set()         # commands held after a break (lost nodes)
+        self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
+        self.recorded_tick = -1
+        if self.recorder_lag and not self.realtime:
+            self.create_subscription(Header, RECORDER_PROGRESS.name, self._on_recorder,
+                                     qos(RECORDER_PROGRESS.role))
+        self.create_subscription(Bool, '/safety/break', self._on_break, q('/safety/break'))
+        self.create_service(Trigger, '/plant/start', self._on_start)
+        self.create_service(Trigger, '/plant/stop', self._on_stop)
+        self.started = False
+        self.finished = False
+        self.latencies: list[float] = []
+        self.late_steps = 0                 # realtime: loop passes with > 1 tick due
+        self.steps = 0
+        self._last_sent: list = []
+        self.published_tick = -1
+        self.last_status_wall = None
+        import os
+        self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
+        self._t_tick = time.perf_counter()
+        # Timers exist from the start (the events executor does not take timers created
+        # inside a callback); they idle until /plant/start.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)   # not sim time: it stalls
+        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        self._wait_tick, self._wait_wall = -1, 0.0
+        self.deadman_reason = ''
+        if self.realtime:
+            self.create_timer(0.001, self._realtime_step, clock=steady)
+        else:
+            self.create_timer(1.0, self._resend_if_stalled, clock=steady)
+            self.create_timer(0.005, self._watch, clock=steady)
+        self.get_logger().info(f'ready ({"realtime" if self.realtime else "lockstep"}), '
+                               f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
+
+    # -- inputs ------------------------------------------------------------------------
+    def _on_torque(self, data: bytes) -> None:
+        ns, tau = joint_values(data, FBG_JOINTS, field=4)
+        if self.realtime:
+            # sensor-to-command latency: the command's stamp is the FBG sample it answers
+            self.latencies.append((self.get_clock().now().nanoseconds - ns) * 1e-6)
+            self.torque.put(len(self.latencies), tau)
+        else:
+            self.torque.put(tick_of(ns, self.h_ns), tau)
+        self._trace('torque')
+        self._on_input()
+
+    def _timed(self, pub, name):
+        if not getattr(self, '_profile_pubs', None):
+            import os
+            if not os.environ.get('COIL_DEPLOY_PROFILE'):
+                return pub
+        orig = pub.publish
+        prof = self.__dict__.setdefault('_pubprof', {})
+        def publish(data):
+            t0 = time.perf_counter()
+            orig(data)
+            prof.setdefault(name, []).append(time.perf_counter() - t0)
+        pub.publish = publish
+        return pub
+
+    def _trace(self, what: str) -> None:
+        if self._profile is not None:
+            self._profile.setdefault(what, []).append(time.perf_counter() - self._t_tick)
+
+    def _on_wdot(self, data: bytes) -> None:
+        ns, v = vector_values(data, 6)
+        self.wdot.put(tick_of(ns, self.h_ns), v[0])
+        self._trace('wdot')
+        self._on_input()
+
+    def _on_injection(self, data: bytes) -> None:
+        ns, v = vector_values(data, 6)
+        self.injection.put(tick_of(ns, self.h_ns), v[0])
+        self._trace('injection')
+        self._on_input()
+
+    def _on_status(self, data: bytes) -> None:
+        ns, broken = status_broken(data)
+        self.status.put(tick_of(ns, self.h_ns), broken)
+        self.last_status_wall = time.monotonic()
+        self._trace('status')
+        self._on_input()
+
+    def _on_supervisor_liveliness(self, topic: str, event) -> None:
+        """The supervisor's process is gone (no writer of /safety/status alive): stop
+        injection and base motion at once (dead-man's switch)."""
+        if event.alive_count > 0:
+            if self.supervisor_lost_lease is not None:
+                self.flaps += 1
+                if self.flaps == 1:
+                    self.get_logger().warning('/safety/status: writer alive again after a '
+                                              'liveliness loss (a lease missed under load, '
+                                              'not the supervisor; counted, not logged again)')
+            self.supervisor_alive, self.supervisor_lost_lease = True, None
+            return
+        if not self.supervisor_alive or event.not_alive_count_change <= 0:
+            return
+        self.supervisor_alive, self.supervisor_lost_lease = False, time.monotonic()
+
+    def _check_supervisor(self) -> None:
+        """The supervisor's writer has lost liveliness and its verdict is due and missing
+        (lockstep: the verdict of the waiting tick; realtime: none for two control periods):
+        it is gone. (A lease missed under load alone, the verdict still coming, is not.)"""
+        if self.supervisor_lost_lease is None or not self.started or self.finished \
+                or (self.status.latest_tick or 0) < ARM_TICKS * self.P:
+            return          # armed once the run is under way (first ticks are slow)
+        now = time.monotonic()
+        if now - self.supervisor_lost_lease < LIVELINESS_GRACE_S:
+            return          # a missed lease seen by a starved reader lasts ~1 ms
+        since = now - self.last_arrival.get('/safety/status', now)
+        if self.realtime:               # a live node can stall ~100 ms here (as the supervisor)
+            due = since > self.heartbeat_timeout
+        else:
+            k = self.plant.tick
+            silence = self.values['supervisor.node_silence']     # as the supervisor's rule
+            due = since > silence and (
+                (k % self.P == 0 and self.status.get(k) is None)
+                or now - self.supervisor_lost_lease > silence)
+        if due:
+            self._deadman(f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} '
+                          f'ms), {since * 1e3:.0f} ms after its last message')
+
+    def _deadman(self, how: str) -> None:
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        k = self.plant.tick
+        was = self.plant.stopped
+        self.plant.stop()               # dead-man switch: the supervisor is silent
+        self.deadman_reason = (f'supervisor_lost: no /safety/status after t = '
+                               f'{k * self.sched.h:.3f} s: {how}: injection and base motion '
+                               'stopped by the plant')
+        self.get_logger().error(self.deadman_reason)
+        if self.realtime:
+            if not was:
+                self.end_tick = min(self.end_tick, k + self.post_break)
+        else:
+            self._finish()          # lockstep cannot go on without verdicts
+
+    def _on_break(self, msg: Bool) -> None:
+        if msg.data and self.realtime:
+            self.plant.stop()
+
+    def _on_start(self, request, response):
+        if self.started:
+            response.success, response.message = False, 'already started'
+            return response
+        self.started = True
+        self.t_wall0 = time.monotonic()
+        if not self.realtime:
+            self._publish_tick()
+        response.success, response.message = True, 'started'
+        return response
+
+    def _on_stop(self, request, response):
+        """End the procedure now (the orchestrator was interrupted): injection and base
+        motion stop, the final report names the tick reached."""
+        if not self.started or self.finished:
+            response.success, response.message = False, 'not running'
+            return response
+        self.plant.stop()
+        self._finish(outcome='interrupted')
+        response.success, response.message = True, f'stopped at tick {self.plant.tick}'
+        return response
+
+    # -- lockstep ----------------------------------------------------------------------
+    def _on_recorder(self, msg: Header) -> None:
+        self.recorded_tick = tick_of(msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec,
+                                     self.h_ns)
+        self._on_input()
+
+    def _on_input(self) -> None:
+        if self.realtime or not self.started or self.finished:
+            return
+        k = self.plant.tick
+        if k % self.P:
+            return
+        if self.recorder_lag and k - self.recorded_tick > self.recorder_lag:
+            return                          # let the recorder catch up: nothing is lost
+        got = [self.torque.get(k), self.wdot.get(k), self.injection.get(k), self.status.get(k)]
+        if got[3] is True and not self.plant.stopped:
+            # the break: injection and base motion stop now, whatever else is missing
+            self.plant.stop()
+            self.end_tick = min(self.end_tick, k + self.post_break)
+        if any(g is None for g in got):
+            if not self._hold_allowed(k, got):
+                return
+            # after a break a lost node's command is held (ZOH; injection and base are
+            # stopped anyway); without a verdict the dead-man switch has stopped the run
+            held = (self.plant.tau, self.plant.wdot, self.plant.injection, True)
+            got = [g if g is not None else hv for g, hv in zip(got, held)]
+        tau, wdot, inj, broken = got
+        t_in = time.perf_counter()
+        self._apply(k, tau, wdot, inj, broken)
+        if self.finished:
+            return
+        # Integrate to the next control tick, publishing the sensor samples on the way
+        while True:
+            n = self.plant.next_event(self.P)
+            self.plant.advance(n)
+            self._publish_tick()
+            if self.plant.tick % self.P == 0:
+                break
+        self._last_progress = time.monotonic()
+        if self._profile is not None:
+            self._profile.setdefault('step_and_publish', []).append(time.perf_counter() - t_in)
+
+    def _hold_allowed(self, k: int, got) -> bool:
+        """Commands may be held at tick k once the supervisor has broken (its verdict of k
+        says so) and the missing ones have been awaited for two liveliness leases (a live
+        node's command arrives within milliseconds)."""
+        if got[3] is not True:
+            return False
+        missing = {i for i, g in enumerate(got[:3]) if g is None}
+        if missing <= self.held:
+            return True                 # held before: that node is gone, do not wait again
+        if self._wait_tick != k:
+            self._wait_tick, self._wait_wall = k, time.monotonic()
+            return False
+        if time.monotonic() - self._wait_wall > 2.0 * LIVELINESS_LEASE_S:
+            self.held |= missing
+            return True
+        return False
+
+    def _watch(self) -> None:
+        """Steady 10 ms check in lockstep: re-try a held tick; the dead-man switch."""
+        if self.realtime or not self.started or self.finished:
+            return
+        k = self.plant.tick
+        self._on_input()
+        if self.finished or self.plant.tick != k:
+            return
+        self._check_supervisor()
+        if self.finished:
+            return
+        if self._wait_tick != k:
+            self._wait_tick, self._wait_wall = k, time.monotonic()
+        # 2 x the timeout: the supervisor's own watchdog (one timeout) must be able to
+        # name a lost node before the plant concludes that the supervisor itself is gone
+        # armed once the supervisor has spoken: lost means it was there and went silent
+        # A supervisor alive but silent (hung): 2 x the timeout, so that its own watchdog
+        # (one timeout) can name a lost node before the plant concludes it is gone itself
+        if self.status.get(k) is None and self.status.latest_tick is not None and \
+                time.monotonic() - self._wait_wall > 2.0 * self.heartbeat_timeout:
+            self._deadman(f'none within {2e3 * self.heartbeat_timeout:.0f} ms')
+
+    def _apply(self, k: int, tau, wdot, inj, broken) -> None:
+        self.plant.command(tau=tau, wdot=wdot, injection=inj)
+        if broken and not self.plant.stopped:
+            self.plant.stop()
+            self.end_tick = min(self.end_tick, k + self.post_break)
+        for store in (self.torque, self.wdot, self.injection, self.status):
+            store.by_tick.pop(k - 4 * self.P, None)
+        if k >= self.end_tick:
+            self._finish()
+
+    def _publish_tick(self) -> None:
+        """Sensor samples due now; at a control tick also truth, markers and /clock."""
+        p = self.plant
+        k = p.tick
+        ns = k * self.h_ns
+        if self.realtime:
+            ns = self.wall_ns0 + ns
+        sensed = p.sense()
+        if k % self.P == 0:
+            self._last_sent = []
+        sent = self._last_sent
+        if 'fbg' in sensed:             # (none in an FBG dropout: the schedule skips them)
+            s = sensed['fbg']
+            sent.append(('/fbg/joint_states', wire.fbg(self._ns(s.tick), *s.values)))
+            self.pub['/fbg/joint_states'].publish(sent[-1][1])
+        if 'fluoro' in sensed:
+            s = sensed['fluoro']
+            sent.append(('/fluoro/base_displacement', wire.fluoro(self._ns(s.tick),
+                                                                  *s.values)))
+            self.pub['/fluoro/base_displacement'].publish(sent[-1][1])
+        if k % self.P == 0:
+            truth = p.truth()
+            ux, uy = truth['u']
+            self.pub['/plant/contact_force'].publish(wire.force(ns, truth['F_e'], ux, uy))
+            self.pub['/plant/tip_position'].publish(wire.point(ns, *truth['tip']))
+            if k % self.marker_every == 0:
+                sec, nsec = divmod(ns, 1_000_000_000)
+                self.pub['/visualization/markers'].publish(markers_from_plant(
+                    self.backend, {'plant': p, 'region': self.region, 'w': p.w,
+                                   'target': None}, sec, nsec))
+            if not self.realtime:
+                sent.append(('/clock', wire.clock(ns)))
+                self.pub['/clock'].publish(sent[-1][1])
+        self.published_tick = k
+        if k % self.P == 0:
+            if self._profile is not None:
+                self._profile.setdefault('publish', []).append(time.perf_counter() - self._t_tick)
+            self._t_tick = time.perf_counter()
+
+    def _ns(self, tick: int) -> int:
+        ns = tick * self.h_ns
+        return self.wall_ns0 + ns if self.realtime else ns
+
+    def _resend_if_stalled(self) -> None:
+        """Waiting a second for a command (a message lost while discovery settled):
+        publish the waiting tick's sensor samples and /clock again, and say what is
+        missing. The nodes repeat their own outputs likewise (ControlNode)."""
+        if self.finished or self.realtime or not self.started:
+            return
+        last = getattr(self, '_last_progress', self.t_wall0)
+        if time.monotonic() - last > 1.0:
+            k = self.plant.tick
+            missing = [n for n, s in (('torque', self.torque), ('wdot', self.wdot),
+                                      ('injection', self.injection), ('status', self.status))
+                       if s.get(k) is None]
+            behind = (f', recorder at tick {self.recorded_tick}' if self.recorder_lag and
+                      k - self.recorded_tick > self.recorder_lag else '')
+            self.get_logger().warning(f'lockstep waiting at tick {k} for {missing}{behind}: '
+                                      'repeating its sensor samples and /clock')
+            with repeating(self):
+                for topic, data in self._last_sent:
+                    self.pub[topic].publish(data)
+            self._last_progress = time.monotonic()
+
+    def _finish(self, outcome: str | None = None) -> None:
+        self.finished = True
+        k = self.plant.tick
+        ns = self._ns(k)
+        outcome = outcome or ('break' if self.plant.stopped else 'completed')
+        if self._profile:
+            import numpy as np
+            self._profile.update({'pub ' + n: v for n, v in
+                                  getattr(self, '_pubprof', {}).items()})
+            for what, xs in self._profile.items():
+                a = 1e3 * np.asarray(xs)
+                print(f'profile {what}: median {np.median(a):.3f} ms, p90 '
+                      f'{np.percentile(a, 90):.3f} ms (n {a.size})', flush=True)
+        self.get_logger().info(f'procedure finished at t = {k * self.sched.h:.3f} s: {outcome}')
+        values = [('finished', 'true'), ('outcome', outcome), ('tick', str(k))]
+        if self.deadman_reason:
+            values.append(('reason', self.deadman_reason))
+        if self.realtime and self.latencies:
+            import numpy as np
+            a = np.asarray(self.latencies)
+            values += [('latency_p50_ms', f'{np.percentile(a, 50):.4f}'),
+                       ('latency_p99_ms', f'{np.percentile(a, 99):.4f}'),
+                       ('latency_max_ms', f'{a.max():.4f}'), ('commands', str(a.size)),
+                       ('late_tick_fraction', f'{self.late_steps / max(1, self.steps):.6f}')]
+        self.pub['/diagnostics'].publish(wire.diagnostics(ns, [wire.status_entry(
+            NAME, 0, f'procedure finished: {outcome}', values)]))
+
+    # -- realtime ----------------------------------------------------------------------
+    @property
+    def wall_ns0(self) -> int:
+        if not hasattr(self, '_wall_ns0'):
+            self._wall_ns0 = self.get_clock().now().nanoseconds
+        return self._wall_ns0
+
+    def _realtime_step(self) -> None:
+        """Integrate the ticks that wall time has made due; commands held (ZOH)."""
+        if self.finished or not self.started:
+            return
+        _ = self.wall_ns0
+        due = int((time.monotonic() - self.t_wall0) / self.sched.h)
+        latest = self.torque.latest()
+        if latest is not None:
+            self.plant.command(tau=latest)
+        if self.wdot.latest() is not None:
+            self.plant.command(wdot=self.wdot.latest())
+        if self.injection.latest() is not None:
+            self.plant.command(injection=self.injection.latest())
+        self._check_supervisor()
+        st = self.status.latest()
+        silent = (self.last_status_wall is not None
+                  and time.monotonic() - self.last_status_wall > self.heartbeat_timeout)
+        if silent and not self.plant.stopped:
+            self._deadman(f'none within {1e3 * self.heartbeat_timeout:.0f} ms')
+        if st and not self.plant.stopped:
+            self.plant.stop()
+            self.end_tick = min(self.end_tick, self.plant.tick + self.post_break)
+        self.steps += 1
+        if due - self.plant.tick > 1:
+            self.late_steps += 1
+        while self.plant.tick < due and not self.finished:
+            self.plant.advance(1)
+            self._publish_tick()
+            if self.plant.tick >= self.end_tick:
+                self._finish()
+
+
+def main(args=None) -> int:
+    return run_node(NAME, PlantSimulator, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

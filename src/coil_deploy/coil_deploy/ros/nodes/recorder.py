@@ -1,0 +1,101 @@
+"""recorder: records every design.md topic into a rosbag2 MCAP bag (rosbags).
+
+Subscriptions take the wire bytes (raw=True) and write them as they arrive, with the
+receive time on the ROS clock (sim time under use_sim_time) as log time. Runs inside
+launch_scripts/bringup.py, or alone: ``ros2 run coil_deploy recorder --ros-args -p
+bag:=DIR``. The bag is closed on shutdown, so an interrupted run leaves a readable bag.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy
+
+from coil_deploy.bag.writer import BagWriter
+from coil_deploy.ros.common import message_class, qos, run_node
+from builtin_interfaces.msg import Time
+from std_msgs.msg import Header
+
+from coil_deploy.contract.topics import RECORDER_PROGRESS, TOPICS
+
+
+# Topics whose messages carry no stamp: only a repeat of the very last one is dropped.
+UNSTAMPED = ('/safety/break',)
+
+
+
+class Recorder(Node):
+    def __init__(self, bag_path: str | None = None, topics=TOPICS, context=None,
+                 use_sim_time: bool | None = None) -> None:
+        overrides = [] if use_sim_time is None else [Parameter('use_sim_time',
+                                                               value=use_sim_time)]
+        super().__init__('recorder', context=context, parameter_overrides=overrides)
+        path = bag_path or self.declare_parameter(
+            'bag', 'bag', ParameterDescriptor(description='output bag directory (new)',
+                                              read_only=True)).value
+        self.bag = BagWriter(path, topics)
+        self.lock = threading.Lock()
+        self.counts = {t.name: 0 for t in topics}
+        self.duplicates = 0
+        self.last_clock_ns = -1             # newest /clock written (drain check)
+        self.closed = False
+        self.progress = self.create_publisher(Header, RECORDER_PROGRESS.name,
+                                              qos(RECORDER_PROGRESS.role))
+        for topic in topics:
+            # Keep-all on the reader: a recorder that stalls for a moment (a chunk written
+            # to disk, the GIL) must queue, not drop, what reliable writers delivered.
+            profile = qos(topic.role)          # no lease requested: accepts any writer
+            profile.history = HistoryPolicy.KEEP_ALL
+            self.create_subscription(message_class(topic.type), topic.name,
+                                     self._writer_for(topic.name), profile, raw=True)
+
+    def _writer_for(self, name: str):
+        is_clock = name == '/clock'
+        window = 1 if name in UNSTAMPED else 16     # a Bool repeats legitimately
+        recent: deque = deque(maxlen=window)        # the messages written last
+
+        def write(data: bytes) -> None:
+            now = self.get_clock().now().nanoseconds
+            with self.lock:
+                if self.closed:
+                    return
+                # A lockstep node repeats its last outputs when it waited a second
+                # (stall recovery); the bag keeps each sample once. Stamped messages
+                # carry their stamp in their bytes, so equal bytes are the same sample.
+                if data in recent:
+                    self.duplicates += 1
+                    return
+                recent.append(data)
+                self.bag.write(name, now, data)
+                self.counts[name] += 1
+                if is_clock:
+                    self.last_clock_ns = (int.from_bytes(data[4:8], 'little', signed=True)
+                                          * 1_000_000_000
+                                          + int.from_bytes(data[8:12], 'little'))
+                if is_clock and self.counts[name] % 25 == 1:
+                    # tell the lockstep plant how far the bag is (flow control)
+                    self.progress.publish(Header(stamp=Time(
+                        sec=int.from_bytes(data[4:8], 'little', signed=True),
+                        nanosec=int.from_bytes(data[8:12], 'little')), frame_id='recorder'))
+        return write
+
+    def close(self) -> None:
+        with self.lock:
+            if not self.closed:
+                self.closed = True
+                self.bag.close()
+
+    on_shutdown = close
+
+
+def main(args=None) -> int:
+    return run_node('recorder', Recorder, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,378 @@
+"""safety_supervisor: decides and issues the break (Eq. 4-24 and the rules of core.supervisor).
+
+Every control tick it evaluates every rule on the sensors of the tick and the other
+nodes' outputs of the tick before, and publishes its verdict on /safety/status (the
+plant applies it at once). The break is latched on /safety/break (reliable, transient
+local) with its reason on /diagnostics. /safety/reset (std_srvs/Trigger) clears it only
+when no rule fails, and says which one does otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+from rclpy.clock import Clock as RosClock, ClockType
+
+from coil_deploy.contract import wire
+from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
+from coil_deploy.ros.common import (TickInputs, joint_values, run_node, subscribe, topic_qos,
+                                      vector_values)
+from coil_deploy.ros.control_node import ControlNode
+from coil_deploy.contract.topics import (ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S,
+                                LIVELINESS_LEASE_S)
+
+# The node outputs the supervisor watches (liveliness) and its names for them
+# (topics.LIVELY_TOPICS: one per node; the joint controller's force estimate comes from
+# the torque's process)
+WATCHED = {'/coil/growth': ('growth',), '/catheter/tendon_torque_cmd': ('torque',
+                                                                        'force_estimate'),
+           '/catheter/base_velocity_cmd': ('wdot',), '/coil/injection_rate_cmd': ('injection',)}
+
+
+class SafetySupervisorNode(ControlNode):
+    node_name = 'safety_supervisor'
+    event_driven = True        # realtime: one command per sensor sample
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__(**node_kwargs)
+        v = self.values
+        self.model = model_from_values(v)
+        region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
+        self.core = supervisor_from_values(v, self.model, region, self.realtime)
+        self.t_c0 = v['growth.initial_helix_length']
+        q = topic_qos
+        self.fbg, self.fluoro, self.growth = TickInputs(), TickInputs(), TickInputs()
+        self.torque, self.wdot, self.injection, self.force = (TickInputs() for _ in range(4))
+        for topic, cb in (('/fbg/joint_states', self._on_fbg),
+                          ('/fluoro/base_displacement', self._on_fluoro),
+                          ('/coil/growth', self._on_growth),
+                          ('/catheter/tendon_torque_cmd', self._on_torque),
+                          ('/catheter/base_velocity_cmd', self._on_wdot),
+                          ('/coil/injection_rate_cmd', self._on_injection),
+                          ('/contact/force_estimate', self._on_force)):
+            subscribe(self, topic, cb, self._on_liveliness if topic in WATCHED else None)
+        self.pub_status = self.create_publisher(DiagnosticArray, '/safety/status',
+                                                q('/safety/status'))
+        self.pub_break = self.create_publisher(Bool, '/safety/break', q('/safety/break'))
+        self.pub_break.publish(wire.safety_break(False))
+        self.create_service(Trigger, '/safety/reset', self._on_reset)
+        self.last_inputs: SupervisorInputs | None = None
+        self.announced = False
+        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        self.silent: list[str] = []          # topics of a lost node (watchdog)
+        self.watchdog_reason = ''
+        self._sensors_wall = None
+        self._sensors_tick = -1
+        self._verdict_wall = time.monotonic()
+        self.alive: set[str] = set()        # watched topics whose writer has been alive
+        self.not_alive: dict[str, float] = {}   # ... and is not any more: since when
+        self.flaps: dict[str, int] = {}         # leases missed and regained, per topic
+        self._first_stamp = None            # realtime: the first FBG stamp (plant start)
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.005, self._realtime_watch if self.realtime else self._watchdog,
+                          clock=steady)
+
+    def _put(self, store: TickInputs, ns: int, value) -> None:
+        store.put(self.tick_ns(ns), value)
+        self.on_input()
+
+    def _now_t(self) -> float:
+        """The time a break decided now is stamped with: the control tick whose verdict
+        comes next (lockstep), the ROS time (realtime)."""
+        if self.realtime:
+            return self.get_clock().now().nanoseconds * 1e-9
+        return self.next_tick * self.sched.h
+
+    def _check_sample(self, topic: str, ns: int, values) -> None:
+        """Every sample, whoever sent it, is checked on arrival (core.sensor_checks)."""
+        was = self.core.state.broken
+        self.core.sensor_sample(topic, ns * 1e-9, values, self._now_t(),
+                                time.monotonic() if self.realtime else None)
+        if self.realtime and self.core.state.broken and not was:
+            self._publish_now()
+
+    def _on_fbg(self, data: bytes) -> None:
+        ns, bends = joint_values(data, FBG_JOINTS)               # malformed: NaN, breaks
+        self._check_sample('/fbg/joint_states', ns, bends)
+        self._put(self.fbg, ns, bends)
+        self.realtime_input()
+
+    def _on_fluoro(self, data: bytes) -> None:
+        ns, (w,) = joint_values(data, (BASE_JOINT,))
+        self._check_sample('/fluoro/base_displacement', ns, (w,))
+        self._put(self.fluoro, ns, w)
+
+    def _publish_now(self) -> None:
+        """Realtime: a break decided outside a sensor callback goes out at once."""
+        self.count = getattr(self, 'count', 0) + 1
+        self._publish(self._verdict(self.get_clock().now().nanoseconds, self.core.state,
+                                    self.count))
+
+    def _realtime_watch(self) -> None:
+        """Realtime: a sensor stream silent for longer than supervisor.sensor_timeout
+        (wall time since its last sample arrived) breaks; so does a lost node."""
+        fbg = self.core.streams.get('/fbg/joint_states')
+        if fbg is None or fbg.stamp is None:
+            return                          # not started
+        if self._first_stamp is None:
+            self._first_stamp = fbg.stamp
+        if (fbg.stamp - self._first_stamp) / self.sched.h >= self.end_tick - self.P:
+            return                          # the procedure is over: the plant has stopped
+        self._check_lost()
+        if time.monotonic() - self._verdict_wall > 0.02:
+            self._publish_now()             # no sample to answer: the verdict still goes out
+        was = self.core.state.broken
+        self.core.stale(time.monotonic(), self._now_t(), 'wall time')
+        if self.core.state.broken and not was:
+            self._publish_now()
+
+    def _on_liveliness(self, topic: str, event) -> None:
+        """A watched writer's liveliness changed. No writer alive means its process is
+        gone (kill -9, a crash) - or, on an overloaded machine, that DDS missed the lease
+        (measured here: at start-up, and rarely mid-run). So a loss breaks only when that
+        output is also due and missing (``_check_lost``); a writer alive again is cleared."""
+        if event.alive_count > 0:
+            if topic in self.not_alive:
+                self.flaps[topic] = self.flaps.get(topic, 0) + 1
+                if self.flaps[topic] == 1:
+                    self.get_logger().warning(
+                        f'{topic}: writer alive again after a liveliness loss (a lease '
+                        'missed under load, not the node; counted, not logged again)')
+            self.not_alive.pop(topic, None)
+            self.alive.add(topic)
+            return
+        if topic not in self.alive or event.not_alive_count_change <= 0:
+            return
+        self.alive.discard(topic)
+        self.not_alive[topic] = time.monotonic()
+
+    def _check_lost(self) -> None:
+        """A writer without liveliness whose output is due and missing: that node is lost
+        (lockstep: its output of the tick before is needed now; realtime: nothing from it
+        for two control periods)."""
+        if self.last_inputs is None:
+            return          # (before the start, start-up load can starve DDS of a lease)
+        now = time.monotonic()
+        if self.realtime:
+            # realtime: no leases (they cost latency here); a node silent for longer than
+            # supervisor.heartbeat_timeout is lost (a live node stalls ~100 ms here)
+            overdue = [t for t in WATCHED if t in self.last_arrival
+                       and now - self.last_arrival[t] > self.heartbeat_timeout]
+            if overdue and not self.core.state.broken:
+                since = max(now - self.last_arrival[t] for t in overdue)
+                self.core.force_break(self._now_t(), self._lost_text(
+                    [WATCHED[t][0] for t in overdue], waited=since))
+                self._publish_now()
+            return
+        if not self.not_alive or self.next_tick < ARM_TICKS * self.P:
+            return          # the first ticks are slow (lazy imports, first calls)
+        # A missed lease seen by a starved reader lasts ~1 ms (the assertion was queued):
+        # a loss counts once it has lasted LIVELINESS_GRACE_S
+        # ... and nothing has come from it for two leases (a live process on this loaded
+        # machine stalled 52 ms with its lease missed and its output due: measured)
+        silence = self.values['supervisor.node_silence']
+        lost = [t for t, when in self.not_alive.items() if now - when >= LIVELINESS_GRACE_S
+                and now - self.last_arrival.get(t, now) > silence]
+        # a loss lasting that long is a loss even before its output is due (the lockstep
+        # plant may be waiting for the recorder meanwhile)
+        gone = [t for t in lost if now - self.not_alive[t] > silence]
+        sinces = {t: now - self.last_arrival.get(t, now) for t in lost}
+        k = self.next_tick
+        if k > self.end_tick or k == 0:
+            return                      # the run is over or has not started
+        names = {name: t for t in lost for name in WATCHED[t]}
+        due = [m for m in self._lost_candidates(k) if m.split('@')[0] in names]
+        due += [f'{WATCHED[t][0]}@{k - self.P}' for t in gone
+                if not any(m.split('@')[0] in WATCHED[t] for m in due)]
+        if due:
+            since = max(sinces[names[m.split('@')[0]]] for m in due)
+            self._lost(k, due, None, since)
+
+    def _on_growth(self, data: bytes) -> None:
+        ns, (t_c,) = joint_values(data, ('coil_helix_length',))
+        self._put(self.growth, ns, t_c)
+
+    def _on_torque(self, data: bytes) -> None:
+        self._put(self.torque, *joint_values(data, FBG_JOINTS, field=4))
+
+    def _on_wdot(self, data: bytes) -> None:
+        ns, v = vector_values(data, 6)
+        self._put(self.wdot, ns, v[0])
+
+    def _on_injection(self, data: bytes) -> None:
+        ns, v = vector_values(data, 6)
+        self._put(self.injection, ns, v[0])
+
+    def _on_force(self, data: bytes) -> None:
+        ns, f = vector_values(data, 6)
+        self._put(self.force, ns, -math.hypot(f[0], f[1]))
+
+    def requirements(self, k: int) -> list:
+        s, prev = self.sched, self.sched.previous(k)
+        need = []
+        if s.sensors_at(k):
+            need += [('fbg', self.fbg, s.fbg_tick(k)), ('fluoro', self.fluoro, s.fluoro_tick(k))]
+        if prev is not None and not self.silent:    # after a lost node: sensors only
+            need += [('growth', self.growth, prev), ('torque', self.torque, prev),
+                     ('wdot', self.wdot, prev), ('injection', self.injection, prev)]
+            if s.sensors_at(prev):
+                need.append(('force_estimate', self.force, prev))
+        return need
+
+    def _watchdog(self) -> None:
+        """Lockstep heartbeat check (steady clock): the plant's sensors of the tick have
+        arrived but a node's output of the tick before has not, for longer than the
+        timeout: that node is lost. Break, naming it; then work from the sensors alone."""
+        self._check_lost()
+        k = self.next_tick
+        if self.realtime or self.silent or k > self.end_tick or k == 0:
+            return
+        s = self.sched
+        sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
+                                             self.fluoro.get(s.fluoro_tick(k)) is not None)
+        if not sensors_in:
+            # The plant is stuck on the tick before (a command of it never came)
+            waited = time.monotonic() - self._verdict_wall
+            missing = [m for m in self._lost_candidates(k)
+                       if not m.startswith(('fbg@', 'fluoro@'))]
+            if missing and waited > self.heartbeat_timeout:
+                self._lost(k, missing, waited)
+            self._sensors_wall = None
+            return
+        if self._sensors_wall is None or self._sensors_tick != k:
+            self._sensors_wall, self._sensors_tick = time.monotonic(), k
+            return
+        waited = time.monotonic() - self._sensors_wall
+        missing = self._lost_candidates(k)
+        if missing and waited > self.heartbeat_timeout:
+            self._lost(k, missing, waited)
+
+    def _lost(self, k: int, missing: list[str], waited: float | None,
+              since: float | None = None) -> None:
+        """Break for a lost node (watchdog: ``waited`` s without its output; liveliness:
+        None) and go on from the sensors alone."""
+        s = self.sched
+        self.silent = sorted(set(self.silent) | {m.split('@')[0] for m in missing})
+        self.watchdog_reason = self._lost_text(self.silent, k - self.P, waited, since)
+        sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
+                                             self.fluoro.get(s.fluoro_tick(k)) is not None)
+        if sensors_in:
+            self.on_input()             # tick k computes without the lost outputs
+            return
+        # The plant is stuck on the tick before: the verdict already given for that tick
+        # is re-issued as a break, so the plant can hold the lost command and stop
+        # injection and base motion.
+        prev = k - self.P
+        state = self.core.force_break(prev * s.h, self.watchdog_reason)
+        outputs = self._verdict(prev * s.h_ns, state, prev // self.P)
+        given = [d for p, d in self.done.get(prev, []) if p is self.pub_status]
+        if given != [d for p, d in outputs if p is self.pub_status]:
+            self._publish(outputs)          # (not when that verdict was a break already)
+            self.done[prev] = outputs
+
+    def _lost_text(self, names: list[str], tick: int | None = None,
+                   waited: float | None = None, since: float | None = None) -> str:
+        when = '' if tick is None else f' for t = {tick * self.sched.h:.3f} s'
+        how = (f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} ms)'
+               if waited is None else f'within {waited * 1e3:.0f} ms')
+        if since is not None:
+            how += f', {since * 1e3:.0f} ms after its last message'
+        return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'
+
+    def _lost_candidates(self, k: int) -> list[str]:
+        """Missing inputs of tick k from streams that have delivered before: a node that
+        has not yet spoken (start-up, a slow first message) is not 'lost'."""
+        return [f'{name}@{tick}' for name, store, tick in self.requirements(k)
+                if tick is not None and store.get(tick) is None
+                and store.latest_tick is not None]
+
+    def compute(self, k: int, ns: int) -> list:
+        s = self.sched
+        if s.sensors_at(k):
+            prev = s.previous(k)
+            if prev is None:
+                t_c, force, commands = self.t_c0, 0.0, ()
+            else:
+                held = self._held(prev)
+                t_c, force, commands = held
+            inp = SupervisorInputs(t=k * s.h, bends=self.fbg.get(s.fbg_tick(k)),
+                                   w=self.fluoro.get(s.fluoro_tick(k)), t_c=t_c,
+                                   force_estimate=force, commands=commands)
+            self.last_inputs = inp
+            self.core.stale(k * s.h, k * s.h)        # sim time: the newest sample's stamp
+            state = self.core.update(inp)
+            if self.silent and not state.broken:
+                state = self.core.force_break(k * s.h, self.watchdog_reason)
+        else:
+            state = self.core.state
+        return self._verdict(ns, state, k // self.P)
+
+    def _held(self, prev: int):
+        """Inputs of tick k - P, or the newest known ones for a lost node's topics."""
+        def get(store, default):
+            v = store.get(prev)
+            return v if v is not None else (store.latest() if store.latest() is not None
+                                            else default)
+        t_c = get(self.growth, self.t_c0)
+        force = get(self.force, 0.0) if self.sched.sensors_at(prev) else 0.0
+        commands = tuple(get(self.torque, ())) + (get(self.wdot, 0.0), get(self.injection, 0.0))
+        return t_c, force, commands
+
+    def compute_realtime(self, ns: int) -> list:
+        bends, w = self.fbg.latest(), self.fluoro.latest()
+        if bends is None or w is None:
+            return []
+        def latest(store, default):
+            value = store.latest()
+            return default if value is None else value
+        # t: when the bends were measured (the sample's stamp), not when this runs: the
+        # storage watch differentiates the bends over it, and arrivals are irregular
+        inp = SupervisorInputs(t=self.fbg.latest_tick * self.sched.h, bends=bends, w=w,
+                               t_c=latest(self.growth, self.t_c0),
+                               force_estimate=latest(self.force, 0.0),
+                               commands=tuple(latest(self.torque, ())) + (
+                                   latest(self.wdot, 0.0), latest(self.injection, 0.0)))
+        self.last_inputs = inp
+        self.count = getattr(self, 'count', 0) + 1
+        return self._verdict(ns, self.core.update(inp), self.count)
+
+    def _verdict(self, ns: int, state, n: int) -> list:
+        self._verdict_wall = time.monotonic()
+        out = [(self.pub_status, wire.diagnostics(
+            ns, [wire.supervisor_status(state.broken, state.reason)]))]
+        if state.broken and not self.announced:
+            self.announced = True
+            out.append((self.pub_break, wire.safety_break(True)))
+            self.get_logger().error(f'BREAK at t = {state.time:.3f} s: {state.reason}')
+        if n % self.diag_every == 0 or (state.broken and len(out) > 1):
+            out.append((self.pub_diag, wire.diagnostics(
+                ns, [wire.supervisor_status(state.broken, state.reason)])))
+        return out
+
+    def _on_reset(self, request, response):
+        if not self.core.state.broken:
+            response.success, response.message = True, 'no break to clear'
+        elif self.last_inputs is None:
+            response.success, response.message = False, 'break kept: no sensor data yet'
+        else:
+            ok, text = self.core.reset(self.last_inputs, time.monotonic() if self.realtime
+                                       else self.last_inputs.t)
+            response.success, response.message = ok, text
+            if ok:
+                self.announced = False
+                self.pub_break.publish(wire.safety_break(False))
+        return response
+
+
+def main(args=None) -> int:
+    return run_node('safety_supervisor', SafetySupervisorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -7,7 +7,9 @@ controllers and the supervisor active; best of 2 runs), graph_lockstep_realtime_
 graph_realtime_latency_p50_ms, graph_realtime_latency_p99_ms,
 graph_realtime_late_tick_fraction (the R4-A deployment through the five node processes;
 latency as the plant measures it: torque command arrival minus the FBG sample's stamp),
-growth_alg2_ms_per_segment (1000-segment coil in the conical sac).
+growth_alg2_ms_per_segment (1000-segment coil in the conical sac),
+study_samples_per_s_1_worker, study_samples_per_s_2_workers, study_parallel_efficiency
+(bench_study.py: a 40-sample study on 1 and 2 local Dask workers).
 """
 
 from __future__ import annotations
@@ -77,6 +79,8 @@ def main() -> int:
     print(json.dumps(results, indent=2), flush=True)
     from bench_growth import bench_growth
     results.update(bench_growth())
+    from bench_study import bench_study          # issue 14: Dask study throughput
+    results.update(bench_study())
     if not args.skip_graph:
         lock = graph_run(scenario, realtime=False, domain=95)
         results['graph_lockstep_realtime_factor'] = round(lock['real_time_factor'], 3)

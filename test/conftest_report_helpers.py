@@ -34,7 +34,7 @@ ALL_TOPICS = (
     '/catheter/base_velocity_cmd', '/coil/injection_rate_cmd', '/coil/growth',
     '/controller/tip_target', '/controller/joint_targets', '/contact/force_estimate',
     '/plant/contact_force', '/plant/tip_position', '/constraints/feasible_region',
-    '/constraints/centre_line_error', '/safety/break', '/diagnostics',
+    '/constraints/centre_line_error', '/safety/break', '/safety/status', '/diagnostics',
     '/visualization/markers', '/clock',
 )
 
@@ -271,10 +271,12 @@ def write_bag(path: Path, sig: Signals, topics: Iterable[str] = ALL_TOPICS,
             add('/constraints/feasible_region', k, polygon_stamped(tk, feasible_polygon(sig.w[k])))
         if k % marker_stride == 0:
             add('/visualization/markers', k, marker_array(tk, sig, k))
+        level, message, kv = 0, 'ok', {}
+        if broken is not None and tk >= broken:
+            level, message, kv = 2, 'break issued', {'reason': sig.break_reason}
+        add('/safety/status', k, diagnostic_array(tk, [('safety_supervisor', level, message,
+                                                        kv)]))
         if k % diagnostics_stride == 0:
-            level, message, kv = 0, 'ok', {}
-            if broken is not None and tk >= broken:
-                level, message, kv = 2, 'break issued', {'reason': sig.break_reason}
             add('/diagnostics', k, diagnostic_array(tk, [
                 ('safety_supervisor', level, message, kv), ('joint_controller', 0, 'ok', {})]))
     add('/safety/break', 0.0, T['std_msgs/msg/Bool'](data=False))

@@ -235,3 +235,73 @@ def test_cli_break_exits_3(tmp_path):
     assert summary['break']['time'] == 0.0
     assert summary['break']['reason'].startswith('target_unreachable')
     assert '2.10 mm' in summary['break']['reason']
+
+
+# --- The resolved scenario of a run (DIR/scenario.yaml) --------------------------------------
+
+RESOLVED_CASES = [
+    ('r3a', [R3A]),
+    ('r3b_nearest', [CONFIG / 'r3b_thesis_ch3_literal.yaml', CONFIG / 'r3b_continue_nearest.yaml']),
+    ('mismatch', [CONFIG / 'r4c_mismatch_plant_cylinder.yaml']),
+]
+
+
+@pytest.mark.parametrize('name, files', RESOLVED_CASES, ids=[c[0] for c in RESOLVED_CASES])
+def test_resolved_scenario_loads_back_the_same(tmp_path, name, files):
+    from coil_deploy.core.params.resolved import write_resolved_scenario
+    from coil_deploy.core.params.table import NODE_NAMES
+    scenario = load_scenario(files)
+    path = write_resolved_scenario(scenario, tmp_path / 'scenario.yaml')
+    again = load_scenario([path])
+    assert dict(again.values) == dict(scenario.values)
+    for node in NODE_NAMES:                 # node sections (model mismatch) survive
+        assert scenario_for_node(again, node) == scenario_for_node(scenario, node), node
+
+
+def test_resolved_scenario_keeps_a_node_override(tmp_path):
+    from coil_deploy.core.params.resolved import write_resolved_scenario
+    mismatch = tmp_path / 'mismatch.yaml'
+    mismatch.write_text(_value('model.link_mass', '0.05', node='plant_simulator'))
+    path = write_resolved_scenario(load_scenario([R3A, mismatch]), tmp_path / 'scenario.yaml')
+    tree = yaml.safe_load(path.read_text())
+    assert tree['plant_simulator']['ros__parameters']['model'] == {'link_mass': 0.05}
+    assert tree['/**']['ros__parameters']['model']['link_mass'] == 0.04
+    assert scenario_for_node(load_scenario([path]), 'plant_simulator')['model.link_mass'] == 0.05
+
+
+def test_cli_writes_the_resolved_scenario(short_r3a):
+    proc, out = short_r3a
+    written = load_scenario([out / 'scenario.yaml'])
+    assert dict(written.values) == dict(load_scenario([R3A, out.parent / 'short.yaml']).values)
+    assert written.values['scenario.duration'] == 0.5
+
+
+class _Terminal:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ''
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, text):
+        self.text += text
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_on_a_terminal_only():
+    from coil_deploy.app.progress import Progress
+    term = _Terminal(True)
+    bar = Progress('r4a', 25.0, unit='s', stream=term)
+    bar(12.5)
+    bar.done()
+    assert term.text == '\rr4a [' + '#' * 15 + '.' * 15 + '] t =  12.50 s\n'
+    fraction = _Terminal(True)
+    Progress('r3a', stream=fraction)(0.25)
+    assert fraction.text.endswith(' 25.0%')
+    pipe = _Terminal(False)
+    bar = Progress('r3a', stream=pipe)
+    bar(0.5)
+    bar.done()
+    assert pipe.text == ''

@@ -28,7 +28,7 @@ from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.params.table import load_scenario, scenario_for_node
-from coil_deploy.core.loop.simulation import max_growth_rate
+from coil_deploy.core.growth.source import max_growth_rate
 from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
 from coil_deploy.contract.graph import WIRING, ros_arguments
 from coil_deploy.core.loop.schedule import Schedule

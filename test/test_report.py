@@ -401,3 +401,135 @@ def test_break_time_from_diagnostics_when_the_break_topic_is_missing(tmp_path, s
     assert summary['break_time'] == pytest.approx(8.0)
     assert summary['break_time_source'] == '/diagnostics'
     assert summary['missing_topics'] == ['/safety/break']
+
+
+# ---------------------------------------------------------------------------
+# The topic list is the contract's; the geometry is the run's own.
+
+
+def test_design_topics_are_the_contracts():
+    from coil_deploy.bag.reader import TOPIC_ATTRIBUTES
+    from coil_deploy.contract.topics import TOPICS
+    assert DESIGN_TOPICS == {t.name: t.type for t in TOPICS}
+    assert '/safety/status' in DESIGN_TOPICS
+    assert set(TOPIC_ATTRIBUTES) == set(DESIGN_TOPICS)     # every topic has a RunData field
+
+
+def test_read_bag_safety_status(full_run, signals):
+    status = full_run.safety_status
+    assert full_run.message_counts['/safety/status'] == len(signals.t)
+    assert [r.stamp for r in status] == pytest.approx(list(signals.t))
+    errors = [r for r in status if r.level == 2]
+    assert errors[0].stamp == pytest.approx(signals.break_time)
+    assert errors[0].values == {'reason': signals.break_reason}
+    assert all(r.level == 0 for r in status if r.stamp < signals.break_time)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+# A geometry unlike Table 3-1: C_wall moved 4 mm along x, l = 0.11 m, another base point.
+SHIFTED_WALL = [float(c) + (0.004 if i % 2 == 0 else 0.0) for i, c in
+                enumerate(np.ravel(helpers.WALL))]
+OTHER_GEOMETRY = ('/**:\n  ros__parameters:\n    model:\n'
+                  f'      wall_polygon: {SHIFTED_WALL}\n'
+                  '      catheter_length: 0.33\n'
+                  '      base_position: [0.012, 0.010]\n')
+
+
+def _run_dir(tmp_path, signals, markers=False, scenario=True):
+    """DIR/bag (synthetic, markers only if asked) and DIR/scenario.yaml of OTHER_GEOMETRY."""
+    from coil_deploy.core.params.resolved import write_resolved_scenario
+    from coil_deploy.core.params.table import load_scenario
+    run = tmp_path / 'run'
+    topics = [t for t in helpers.ALL_TOPICS if markers or t != '/visualization/markers']
+    bag = helpers.write_bag(run / 'bag', signals, topics=topics)
+    override = tmp_path / 'other_geometry.yaml'
+    override.write_text(OTHER_GEOMETRY)
+    if scenario:
+        write_resolved_scenario(load_scenario([ROOT / 'config' / 'r4a_deployment.yaml',
+                                               override]), run / 'scenario.yaml')
+    return bag, override
+
+
+def _drawn(fig, label):
+    """The xy data of the line labelled `label` in each axes of `fig`."""
+    out = []
+    for ax in fig.axes:
+        lines = [line for line in ax.get_lines() if line.get_label() == label]
+        assert len(lines) == 1, (label, [line.get_label() for line in ax.get_lines()])
+        out.append(lines[0].get_xydata())
+    return out
+
+
+def _ring(flat):
+    points = np.reshape(flat, (-1, 2))
+    return np.vstack([points, points[:1]])
+
+
+def test_snapshots_without_markers_use_the_runs_scenario(tmp_path, signals, caplog):
+    from coil_deploy.analysis.figures import deployment_snapshots
+    bag, _ = _run_dir(tmp_path, signals)
+    with caplog.at_level('WARNING', logger='coil_deploy.analysis.figures'):
+        fig = deployment_snapshots(read_bag(bag))
+    assert not caplog.records                   # the scenario was found: no fallback note
+    for wall in _drawn(fig, 'wall'):
+        np.testing.assert_allclose(wall, _ring(SHIFTED_WALL), rtol=0, atol=1e-12)
+        assert not np.allclose(wall, _ring(helpers.WALL), atol=1e-3)
+    for catheter in _drawn(fig, 'catheter'):
+        # base, joint 1, joint 2, tip: three links of l = L / 3 = 0.11 m (Eq. 3-2)
+        lengths = np.linalg.norm(np.diff(catheter, axis=0), axis=1)
+        np.testing.assert_allclose(lengths, 0.11, rtol=1e-12)
+        # the base lies on the scenario's base axis through (0.012, 0.010) along q0
+        offset = catheter[0] - np.array([0.012, 0.010])
+        assert abs(offset[0] * math.sin(math.pi / 4) - offset[1] * math.cos(math.pi / 4)) \
+            < 1e-12
+    for axis in _drawn(fig, r'base axis $q_0$'):
+        start = np.array([0.012, 0.010]) - 0.03 * np.array([1.0, 1.0]) / math.sqrt(2.0)
+        np.testing.assert_allclose(axis[0], start, rtol=0, atol=1e-12)
+
+
+def test_snapshots_without_a_scenario_use_the_defaults_and_say_so(tmp_path, signals, caplog):
+    from coil_deploy.analysis.figures import deployment_snapshots
+    bag, _ = _run_dir(tmp_path, signals, scenario=False)
+    with caplog.at_level('WARNING', logger='coil_deploy.analysis.figures'):
+        fig = deployment_snapshots(read_bag(bag))
+    assert any('Table 3-1 defaults' in r.getMessage() for r in caplog.records)
+    for wall in _drawn(fig, 'wall'):
+        np.testing.assert_allclose(wall, _ring(helpers.WALL), rtol=0, atol=1e-12)
+    for catheter, k in zip(_drawn(fig, 'catheter'), (0, -1)):
+        lengths = np.linalg.norm(np.diff(catheter, axis=0), axis=1)
+        np.testing.assert_allclose(lengths, helpers.LINK, rtol=1e-12)
+    # the base inferred from the tip and the bends is the synthetic run's (0.011, 0.011)
+    first = _drawn(fig, 'catheter')[0][0]
+    np.testing.assert_allclose(first, helpers.BASE, atol=1e-9)
+
+
+def test_markers_stay_the_first_source(tmp_path, signals):
+    from coil_deploy.analysis.figures import deployment_snapshots
+    bag, _ = _run_dir(tmp_path, signals, markers=True)
+    fig = deployment_snapshots(read_bag(bag))
+    for wall in _drawn(fig, 'wall'):        # the markers' wall, not the scenario's
+        np.testing.assert_allclose(wall, _ring(helpers.WALL), rtol=0, atol=1e-6)
+
+
+def test_report_cli_scenario_option(tmp_path, signals, capsys):
+    bag, override = _run_dir(tmp_path, signals, scenario=False)
+    out = tmp_path / 'report'
+    code = main([str(bag), '--out', str(out), '--scenario',
+                 str(ROOT / 'config' / 'r4a_deployment.yaml'), '--scenario', str(override)])
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads((out / 'report_summary.json').read_text())
+    assert summary['geometry_source'].endswith('other_geometry.yaml')
+    assert 'deployment_snapshots.png' in summary['figures']
+    # the run directory's own scenario.yaml, found without the option
+    bag, _ = _run_dir(tmp_path / 'second', signals)
+    assert main([str(bag), '--out', str(tmp_path / 'report2')]) == 0
+    summary = json.loads((tmp_path / 'report2' / 'report_summary.json').read_text())
+    assert summary['geometry_source'] == str(bag.parent / 'scenario.yaml')
+
+
+def test_report_cli_refuses_a_bad_scenario(tmp_path, full_bag, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    model:\n      catheter_length: -1.0\n')
+    assert main([str(full_bag), '--out', str(tmp_path / 'out'), '--scenario', str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'model.catheter_length'" in err[0]

@@ -86,9 +86,12 @@ def test_r3a_settling_and_first_contact(r3a):
     _, a, _ = r3a
     ts = settling_time(a['t'], a['f_e'], F_STAR, 0.02)
     assert ts is not None and abs(ts - 3.09) <= 0.3
-    # independent of summary.py: last sample outside the 2 % band
-    outside = np.nonzero(np.abs(a['f_e'] - F_STAR) > 0.02 * abs(F_STAR))[0]
-    assert a['t'][outside[-1] + 1] == ts
+    # independent of analysis/metrics.py: the last exit from the 2 % band lies between the
+    # last sample outside it and the next one, where the interpolated error is the band edge
+    error = np.abs(a['f_e'] - F_STAR)
+    last = np.nonzero(error > 0.02 * abs(F_STAR))[0][-1]
+    assert a['t'][last] < ts <= a['t'][last + 1]
+    assert np.interp(ts, a['t'], error) == pytest.approx(0.02 * abs(F_STAR), rel=1e-9)
     first = a['t'][np.nonzero(a['f_e'] < 0.0)[0][0]]
     assert abs(first - 0.265) <= 0.02
 

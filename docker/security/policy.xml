@@ -98,7 +98,6 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>/clock</topic>
-            <topic>/coil/growth</topic>
             <topic>/controller/tip_target</topic>
             <topic>/fluoro/base_displacement</topic>
             <topic>/safety/break</topic>

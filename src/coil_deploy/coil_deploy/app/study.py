@@ -718,7 +718,7 @@ def run_study(study: Study, out: Path, scheduler: str | None = None,
     finally:
         stats['run_wall_time_s'] = time.perf_counter() - t_run
         if own_client and client is not None:
-            _close(client, cluster)
+            _shutdown(client, cluster)
         frame = merge_results(study, out, samples)
         stats['failed_total'] = int((frame['status'] != 'ok').sum()) if len(frame) else 0
         stats['wall_time_s'] = time.time() - t_start
@@ -785,7 +785,7 @@ def _engine(client, scheduler: str | None) -> dict:
             'threads': sum(w.get('nthreads', 0) for w in info.get('workers', {}).values())}
 
 
-def _close(client, cluster) -> None:
+def _shutdown(client, cluster) -> None:
     try:
         client.close()
         if cluster is not None:

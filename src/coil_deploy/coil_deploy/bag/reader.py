@@ -35,6 +35,8 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from coil_deploy.contract.topics import TOPICS
+
 __all__ = [
     'DESIGN_TOPICS',
     'BagReadError',
@@ -50,26 +52,8 @@ __all__ = [
     'read_marker_scenes',
 ]
 
-#: The design.md topics and their message types (rosbags spelling).
-DESIGN_TOPICS: dict[str, str] = {
-    '/fbg/joint_states': 'sensor_msgs/msg/JointState',
-    '/fluoro/base_displacement': 'sensor_msgs/msg/JointState',
-    '/catheter/tendon_torque_cmd': 'sensor_msgs/msg/JointState',
-    '/catheter/base_velocity_cmd': 'geometry_msgs/msg/TwistStamped',
-    '/coil/injection_rate_cmd': 'geometry_msgs/msg/TwistStamped',
-    '/coil/growth': 'sensor_msgs/msg/JointState',
-    '/controller/tip_target': 'geometry_msgs/msg/PointStamped',
-    '/controller/joint_targets': 'sensor_msgs/msg/JointState',
-    '/contact/force_estimate': 'geometry_msgs/msg/WrenchStamped',
-    '/plant/contact_force': 'geometry_msgs/msg/WrenchStamped',
-    '/plant/tip_position': 'geometry_msgs/msg/PointStamped',
-    '/constraints/feasible_region': 'geometry_msgs/msg/PolygonStamped',
-    '/constraints/centre_line_error': 'sensor_msgs/msg/JointState',
-    '/safety/break': 'std_msgs/msg/Bool',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/visualization/markers': 'visualization_msgs/msg/MarkerArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
+#: The design.md topics and their message types (rosbags spelling): contract/topics.py.
+DESIGN_TOPICS: dict[str, str] = {t.name: t.type for t in TOPICS}
 
 #: RunData attribute holding each topic.
 TOPIC_ATTRIBUTES: dict[str, str] = {
@@ -87,6 +71,7 @@ TOPIC_ATTRIBUTES: dict[str, str] = {
     '/constraints/feasible_region': 'feasible_region',
     '/constraints/centre_line_error': 'centre_line_error',
     '/safety/break': 'safety_break',
+    '/safety/status': 'safety_status',
     '/diagnostics': 'diagnostics',
     '/visualization/markers': 'markers',
     '/clock': 'clock',
@@ -335,8 +320,9 @@ class RunData:
     ======================  ==========================================================
 
     ``feasible_region`` is a :class:`PolygonSeries`, ``safety_break`` a
-    :class:`BoolEvents`, ``diagnostics`` a list of :class:`DiagnosticRecord`
-    (None when missing), ``markers`` a :class:`MarkerIndex`.
+    :class:`BoolEvents`, ``safety_status`` (the supervisor's per-tick verdict) and
+    ``diagnostics`` lists of :class:`DiagnosticRecord` (None when missing),
+    ``markers`` a :class:`MarkerIndex`.
 
     Parameters
     ----------
@@ -367,6 +353,7 @@ class RunData:
     feasible_region: PolygonSeries | None = None
     centre_line_error: TimeSeries | None = None
     safety_break: BoolEvents | None = None
+    safety_status: list[DiagnosticRecord] | None = None
     diagnostics: list[DiagnosticRecord] | None = None
     markers: MarkerIndex | None = None
     clock: TimeSeries | None = None
@@ -579,7 +566,7 @@ def _make_collector(topic: str) -> _Collector:
         return _PolygonCollector(topic)
     if topic == '/safety/break':
         return _BoolCollector(topic)
-    if topic == '/diagnostics':
+    if topic in ('/diagnostics', '/safety/status'):
         return _DiagnosticsCollector(topic)
     if topic == MARKERS_TOPIC:
         return _MarkerCounter(topic)

@@ -46,8 +46,7 @@ WIRING: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
                                                            'safety_supervisor')),
     '/coil/injection_rate_cmd': (('operator_console',), ('plant_simulator', 'growth_estimator',
                                                          'safety_supervisor')),
-    '/coil/growth': (('growth_estimator',), ('joint_controller', 'base_controller',
-                                             'safety_supervisor')),
+    '/coil/growth': (('growth_estimator',), ('joint_controller', 'safety_supervisor')),
     '/controller/tip_target': (('joint_controller',), ('base_controller',)),
     '/contact/force_estimate': (('joint_controller',), ('safety_supervisor',)),
     '/safety/status': (('safety_supervisor',), ('plant_simulator',) + _CTRL[:-2] +

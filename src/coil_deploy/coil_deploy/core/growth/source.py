@@ -9,7 +9,7 @@ from the node's own parameter view, so the plant may use another mesh than the e
 What a node gets is a :class:`GrowthRatio`: ``ratio(s)`` = sin(phi) of the coil being injected
 at injected length ``s`` (what :class:`~coil_deploy.core.growth.rate.CoilGrowth` calls), and
 ``max_ratio``, the largest sin(phi) of the profile, which
-:func:`coil_deploy.core.loop.simulation.max_growth_rate` turns into max r_t for beta* (Eq. 4-34).
+:func:`max_growth_rate` turns into max r_t for beta* (Eq. 4-34).
 
 Parameters (core.params.SPECS, nodes growth_estimator, plant_simulator, base_controller)
 ----------------------------------------------------------------------------------------
@@ -402,3 +402,12 @@ def _mesh(key: _Key):
     except ValueError as exc:
         raise _ProfileError(f"parameter 'growth.mesh' = {shape!r}: the mesh cannot be built: "
                             f'{exc}') from None
+
+
+def max_growth_rate(values: Mapping[str, Any], profile: Callable[[float], float] | None
+                    ) -> float:
+    """max_t r_t for beta* (Eq. 4-34): the injection rate times the largest sin(phi)."""
+    tau = values['operator.injection_rate']
+    if values['growth.source'] == 'geometric' and profile is not None:
+        return tau * float(getattr(profile, 'max_ratio', 1.0))
+    return tau * values['growth.rate_ratio']

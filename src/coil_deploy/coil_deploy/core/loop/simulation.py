@@ -31,6 +31,7 @@ from coil_deploy.core.loop.steps import (BaseStep, FBG, FLUORO, GROWTH, GrowthSt
                                          FORCE_ESTIMATE, JOINT_TARGETS, MARKERS, TORQUE, WDOT,
                                          DELTA_W)
 from coil_deploy.contract.wire import supervisor_status
+from coil_deploy.core.growth.source import max_growth_rate
 from coil_deploy.core.params.table import Scenario, scenario_for_node
 from coil_deploy.core.plant.physics import Plant, plant_from_values
 from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
@@ -117,15 +118,6 @@ class NodeSet:
         self.joint_step = JointStep(sched['joint_controller'], self.models['joint_controller'],
                                     self.joint, jv['growth.initial_helix_length'])
         self.base_step = BaseStep(sched['base_controller'], self.region_base, self.base)
-
-
-def max_growth_rate(values: Mapping[str, Any], profile: Callable[[float], float] | None
-                    ) -> float:
-    """max_t r_t for beta* (Eq. 4-34): the injection rate times the largest sin(phi)."""
-    tau = values['operator.injection_rate']
-    if values['growth.source'] == 'geometric' and profile is not None:
-        return tau * float(getattr(profile, 'max_ratio', 1.0))
-    return tau * values['growth.rate_ratio']
 
 
 def run(scenario: Scenario, sink: Sink | None = None,

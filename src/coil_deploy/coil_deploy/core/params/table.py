@@ -206,16 +206,33 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('supervisor.max_injection_rate', 0.05, 'break when the commanded injection '
               'rate is negative or exceeds this', 'm/s', low=1e-9, high=10.0,
               nodes=('safety_supervisor',)),
+    # Storage rule (errata 13; core.safety.storage derives its limit (S10) from these)
     ParamSpec('supervisor.storage_rise', 1e-4, 'break when the measured storage function '
-              '(errata 13, catheter part) rises by more than this while the target is fixed',
+              '(errata 13, catheter part) rises by more than this, beyond the noise, mismatch '
+              'and delay allowances, while the target is fixed: the bound on the unmeasured '
+              "coil's dynamic energy (measured <= 3.4e-5 J)",
               'J', low=1e-12, high=1e3, nodes=('safety_supervisor',)),
-    ParamSpec('supervisor.storage_watch', 'lockstep', 'when the storage rule applies: '
-              'lockstep (in realtime the loop delay itself can make V rise: measured here '
-              'at the start of every loaded realtime run), always, off', kind='string',
+    ParamSpec('supervisor.storage_watch', 'always', 'when the storage rule applies: always '
+              '(lockstep and realtime), lockstep (realtime: off), off', kind='string',
               choices=('lockstep', 'always', 'off'), nodes=('safety_supervisor',)),
     ParamSpec('supervisor.storage_target_tolerance', 1e-6, 'the target counts as fixed for '
               'the storage watch while q* stays within this of where the watch began',
               'rad', low=0.0, high=1.0, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_fbg_noise', 1e-3, 'FBG bend noise (standard deviation) '
+              "the storage rule allows for: the interrogator's noise, at least "
+              "the plant's sensors.fbg_noise", 'rad', low=0.0, high=0.1,
+              nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_model_mismatch', 0.2, 'relative plant/model mismatch of '
+              'the wall and coil stiffness (k_e, k_c each within +-this of the model) the '
+              'storage rule allows for', '', low=0.0, high=0.9, nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_delay', 0.1, 'realtime: sensor-to-actuation delay (beyond '
+              'one control period and the FBG latency) the storage rule allows for: '
+              'transport and a stalled node holding its command', 's', low=0.0, high=1.0,
+              nodes=('safety_supervisor',)),
+    ParamSpec('supervisor.storage_window', 0.04, 'span of the FBG samples the storage rule '
+              'fits q and qdot to (quadratic least squares; at least 3 samples): longer '
+              'filters more noise and detects later (about half of it)', 's', low=0.0,
+              high=1.0, nodes=('safety_supervisor',)),
     # Fault injection (plant side): a stand-in for a failing FBG interrogator
     # (part of the sensor schedule, which every lockstep node shares)
     ParamSpec('faults.fbg_dropout_start', 0.0, 'time an FBG dropout begins (with '

@@ -18,7 +18,7 @@ from coil_deploy.core.control.joint import target_tip
 from coil_deploy.core.model.kinematics import IKResult, inverse_kinematics, tip_position
 from coil_deploy.core.model.catheter import Model
 from coil_deploy.core.safety.sensor_checks import SensorStream, StreamLimits, limits_from_values
-from coil_deploy.core.safety.storage import StorageMonitor
+from coil_deploy.core.safety.storage import StorageMonitor, storage_options
 
 
 def non_finite(named_values: Iterable[tuple[str, Sequence[float] | float]]) -> str | None:
@@ -114,6 +114,7 @@ class Limits:
     max_injection_rate: float = math.inf
     storage_rise: float = math.inf          # inf: no storage watch
     storage_target_tolerance: float = 0.0
+    storage_options: tuple[tuple[str, float], ...] = ()   # storage.storage_options
     fbg: StreamLimits | None = None         # None: samples are not checked one by one
     fluoro: StreamLimits | None = None
 
@@ -154,7 +155,8 @@ class Supervisor:
             ('/fbg/joint_states', limits.fbg), ('/fluoro/base_displacement', limits.fluoro))
             if lim is not None}
         self.storage = (StorageMonitor(model, limits.storage_rise,
-                                       limits.storage_target_tolerance)
+                                       limits.storage_target_tolerance,
+                                       **dict(limits.storage_options))
                         if math.isfinite(limits.storage_rise) else None)
         self.state = SupervisorState()
 
@@ -202,7 +204,8 @@ class Supervisor:
         if self.storage is not None and ik.in_range and len(inp.commands) == 4:
             # errata 13: V must not rise while q* (the supervisor's own IK of x*) is fixed
             # and the loop is closed (a torque command has been given)
-            return self.storage.update(inp.t, (q1, q1 + inp.bends[1]), (ik.q1, ik.q2))
+            return self.storage.update(inp.t, (q1, q1 + inp.bends[1]), (ik.q1, ik.q2),
+                                       inp.t_c, inp.w)
         return None
 
     def update(self, inp: SupervisorInputs) -> SupervisorState:
@@ -269,6 +272,7 @@ def supervisor_from_values(values, model: Model, region: FeasibleRegion,
                     max_injection_rate=v['supervisor.max_injection_rate'],
                     storage_rise=v['supervisor.storage_rise'] if storage else math.inf,
                     storage_target_tolerance=v['supervisor.storage_target_tolerance'],
+                    storage_options=storage_options(v, realtime),
                     fbg=limits_from_values(v, '/fbg/joint_states'),
                     fluoro=limits_from_values(v, '/fluoro/base_displacement'))
     return Supervisor(model, region, v['force.target'], v['force.max'],

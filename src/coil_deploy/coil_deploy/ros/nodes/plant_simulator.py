@@ -28,6 +28,7 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
+from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.growth.source import profile_for_node
 from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_parameters,
                                       joint_values, qos, repeating, run_node, status_broken,
@@ -38,6 +39,7 @@ from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.bag.markers import RclpyBackend, markers_from_plant
 
 NAME = 'plant_simulator'
+SUPERVISOR = '/safety/status'
 MARKER_PERIOD_S = 0.1
 
 
@@ -72,9 +74,8 @@ class PlantSimulator(Node):
         subscribe(self, '/coil/injection_rate_cmd', self._on_injection)
         # the dead-man's switch: the supervisor's verdicts carry a liveliness lease
         subscribe(self, '/safety/status', self._on_status, self._on_supervisor_liveliness)
-        self.supervisor_alive = False
-        self.supervisor_lost_lease: float | None = None     # since when
-        self.flaps = 0                      # leases missed and regained
+        # the supervisor's loss, by the lost-node policy (core/safety/liveness.py)
+        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
         self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
         self.recorded_tick = -1
@@ -90,7 +91,6 @@ class PlantSimulator(Node):
         self.late_steps = 0                 # realtime: loop passes with > 1 tick due
         self.steps = 0
         self._last_sent: list = []
-        self.published_tick = -1
         self.last_status_wall = None
         import os
         self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
@@ -122,10 +122,9 @@ class PlantSimulator(Node):
         self._on_input()
 
     def _timed(self, pub, name):
-        if not getattr(self, '_profile_pubs', None):
-            import os
-            if not os.environ.get('COIL_DEPLOY_PROFILE'):
-                return pub
+        import os
+        if not os.environ.get('COIL_DEPLOY_PROFILE'):
+            return pub
         orig = pub.publish
         prof = self.__dict__.setdefault('_pubprof', {})
         def publish(data):
@@ -161,38 +160,34 @@ class PlantSimulator(Node):
     def _on_supervisor_liveliness(self, topic: str, event) -> None:
         """The supervisor's process is gone (no writer of /safety/status alive): stop
         injection and base motion at once (dead-man's switch)."""
+        now = time.monotonic()
         if event.alive_count > 0:
-            if self.supervisor_lost_lease is not None:
-                self.flaps += 1
-                if self.flaps == 1:
-                    self.get_logger().warning('/safety/status: writer alive again after a '
-                                              'liveliness loss (a lease missed under load, '
-                                              'not the supervisor; counted, not logged again)')
-            self.supervisor_alive, self.supervisor_lost_lease = True, None
-            return
-        if not self.supervisor_alive or event.not_alive_count_change <= 0:
-            return
-        self.supervisor_alive, self.supervisor_lost_lease = False, time.monotonic()
+            if self.liveness.alive_changed(SUPERVISOR, True, now) and \
+                    self.liveness.watch(SUPERVISOR).flaps == 1:
+                self.get_logger().warning('/safety/status: writer alive again after a '
+                                          'liveliness loss (a lease missed under load, '
+                                          'not the supervisor; counted, not logged again)')
+        elif event.not_alive_count_change > 0:
+            self.liveness.alive_changed(SUPERVISOR, False, now)
 
     def _check_supervisor(self) -> None:
         """The supervisor's writer has lost liveliness and its verdict is due and missing
         (lockstep: the verdict of the waiting tick; realtime: none for two control periods):
         it is gone. (A lease missed under load alone, the verdict still coming, is not.)"""
-        if self.supervisor_lost_lease is None or not self.started or self.finished \
+        watch = self.liveness.watch(SUPERVISOR)
+        if watch.lost_since is None or not self.started or self.finished \
                 or (self.status.latest_tick or 0) < ARM_TICKS * self.P:
             return          # armed once the run is under way (first ticks are slow)
         now = time.monotonic()
-        if now - self.supervisor_lost_lease < LIVELINESS_GRACE_S:
-            return          # a missed lease seen by a starved reader lasts ~1 ms
-        since = now - self.last_arrival.get('/safety/status', now)
+        if SUPERVISOR in self.last_arrival:
+            self.liveness.arrived(SUPERVISOR, self.last_arrival[SUPERVISOR])
+        since = self.liveness.silent_for(SUPERVISOR, now)
         if self.realtime:               # a live node can stall ~100 ms here (as the supervisor)
-            due = since > self.heartbeat_timeout
+            due = heartbeat_lost(self.last_arrival.get(SUPERVISOR), now, self.heartbeat_timeout)
         else:
             k = self.plant.tick
-            silence = self.values['supervisor.node_silence']     # as the supervisor's rule
-            due = since > silence and (
-                (k % self.P == 0 and self.status.get(k) is None)
-                or now - self.supervisor_lost_lease > silence)
+            due = self.liveness.lost(SUPERVISOR, now, k % self.P == 0
+                                     and self.status.get(k) is None)
         if due:
             self._deadman(f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} '
                           f'ms), {since * 1e3:.0f} ms after its last message')
@@ -363,7 +358,6 @@ class PlantSimulator(Node):
             if not self.realtime:
                 sent.append(('/clock', wire.clock(ns)))
                 self.pub['/clock'].publish(sent[-1][1])
-        self.published_tick = k
         if k % self.P == 0:
             if self._profile is not None:
                 self._profile.setdefault('publish', []).append(time.perf_counter() - self._t_tick)

@@ -20,6 +20,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
 from coil_deploy.ros.common import (TickInputs, joint_values, run_node, subscribe, topic_qos,
                                       vector_values)
@@ -70,9 +71,8 @@ class SafetySupervisorNode(ControlNode):
         self._sensors_wall = None
         self._sensors_tick = -1
         self._verdict_wall = time.monotonic()
-        self.alive: set[str] = set()        # watched topics whose writer has been alive
-        self.not_alive: dict[str, float] = {}   # ... and is not any more: since when
-        self.flaps: dict[str, int] = {}         # leases missed and regained, per topic
+        # lost-node policy (core/safety/liveness.py) over the watched writers' events
+        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._realtime_watch if self.realtime else self._watchdog,
@@ -137,20 +137,15 @@ class SafetySupervisorNode(ControlNode):
         gone (kill -9, a crash) - or, on an overloaded machine, that DDS missed the lease
         (measured here: at start-up, and rarely mid-run). So a loss breaks only when that
         output is also due and missing (``_check_lost``); a writer alive again is cleared."""
+        now = time.monotonic()
         if event.alive_count > 0:
-            if topic in self.not_alive:
-                self.flaps[topic] = self.flaps.get(topic, 0) + 1
-                if self.flaps[topic] == 1:
-                    self.get_logger().warning(
-                        f'{topic}: writer alive again after a liveliness loss (a lease '
-                        'missed under load, not the node; counted, not logged again)')
-            self.not_alive.pop(topic, None)
-            self.alive.add(topic)
-            return
-        if topic not in self.alive or event.not_alive_count_change <= 0:
-            return
-        self.alive.discard(topic)
-        self.not_alive[topic] = time.monotonic()
+            if self.liveness.alive_changed(topic, True, now) and \
+                    self.liveness.watch(topic).flaps == 1:
+                self.get_logger().warning(
+                    f'{topic}: writer alive again after a liveliness loss (a lease '
+                    'missed under load, not the node; counted, not logged again)')
+        elif event.not_alive_count_change > 0:
+            self.liveness.alive_changed(topic, False, now)
 
     def _check_lost(self) -> None:
         """A writer without liveliness whose output is due and missing: that node is lost
@@ -162,27 +157,24 @@ class SafetySupervisorNode(ControlNode):
         if self.realtime:
             # realtime: no leases (they cost latency here); a node silent for longer than
             # supervisor.heartbeat_timeout is lost (a live node stalls ~100 ms here)
-            overdue = [t for t in WATCHED if t in self.last_arrival
-                       and now - self.last_arrival[t] > self.heartbeat_timeout]
+            overdue = [t for t in WATCHED if heartbeat_lost(self.last_arrival.get(t), now,
+                                                             self.heartbeat_timeout)]
             if overdue and not self.core.state.broken:
                 since = max(now - self.last_arrival[t] for t in overdue)
                 self.core.force_break(self._now_t(), self._lost_text(
                     [WATCHED[t][0] for t in overdue], waited=since))
                 self._publish_now()
             return
-        if not self.not_alive or self.next_tick < ARM_TICKS * self.P:
+        if self.next_tick < ARM_TICKS * self.P:
             return          # the first ticks are slow (lazy imports, first calls)
-        # A missed lease seen by a starved reader lasts ~1 ms (the assertion was queued):
-        # a loss counts once it has lasted LIVELINESS_GRACE_S
-        # ... and nothing has come from it for two leases (a live process on this loaded
-        # machine stalled 52 ms with its lease missed and its output due: measured)
-        silence = self.values['supervisor.node_silence']
-        lost = [t for t, when in self.not_alive.items() if now - when >= LIVELINESS_GRACE_S
-                and now - self.last_arrival.get(t, now) > silence]
-        # a loss lasting that long is a loss even before its output is due (the lockstep
-        # plant may be waiting for the recorder meanwhile)
-        gone = [t for t in lost if now - self.not_alive[t] > silence]
-        sinces = {t: now - self.last_arrival.get(t, now) for t in lost}
+        for topic in WATCHED:
+            if topic in self.last_arrival:
+                self.liveness.arrived(topic, self.last_arrival[topic])
+        lost = self.liveness.candidates(now)
+        if not lost:
+            return
+        gone = self.liveness.gone(now)
+        sinces = {t: self.liveness.silent_for(t, now) for t in lost}
         k = self.next_tick
         if k > self.end_tick or k == 0:
             return                      # the run is over or has not started

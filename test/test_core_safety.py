@@ -19,7 +19,7 @@ from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.params.table import ScenarioError, load_scenario
 from coil_deploy.core.safety.sensor_checks import MAX_REPEATS, SensorStream, limits_from_values
 from coil_deploy.core.loop.simulation import NodeSet, run
-from coil_deploy.core.safety.storage import StorageMonitor
+from coil_deploy.core.safety.storage import StorageMonitor, storage_options
 from coil_deploy.core.safety.supervisor import SupervisorInputs, command_out_of_range
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,17 +207,19 @@ def test_storage_watch_passes_the_reference_runs_and_catches_injected_energy():
     v = sc.values
     model = model_from_values(v)
     rise_limit = v['supervisor.storage_rise']
+    t_c = v['growth.initial_helix_length']
 
     def watch(samples):
-        mon = StorageMonitor(model, rise_limit, v['supervisor.storage_target_tolerance'])
-        rise, reason = 0.0, None
+        mon = StorageMonitor(model, rise_limit, v['supervisor.storage_target_tolerance'],
+                             **dict(storage_options(v)))
+        rise, reason = -math.inf, None
         for t, q, qs in samples:
-            reason = reason or mon.update(t, q, qs)
-            rise = max(rise, mon.value - mon.v_min)
+            reason = reason or mon.update(t, q, qs, t_c, 0.0)
+            rise = max(rise, mon.rise)
         return rise, reason
 
     rise, reason = watch(_closed_loop(model, v, 0.0))
-    assert reason is None and rise < 0.2 * rise_limit, rise          # measured 1.2e-5 J
+    assert reason is None and rise < 0.2 * rise_limit, rise    # measured -5.7e-6 J (S10)
     rise, reason = watch(_closed_loop(model, v, -3.0 * model.d))     # negative damping
     assert code(reason) == 'storage_rise', (rise, reason)
 

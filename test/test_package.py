@@ -472,9 +472,9 @@ def test_launch_file_imports_without_launch(installed_launch):
                 (n, ros_arguments(files, realtime, n, recorded)) for n in NODE_NAMES]
     # the same definition as bringup.py: both take the graph from coil_deploy.contract.graph
     src = installed_launch.read_text()
-    assert re.search(r'^from coil_deploy\.graph import .*\bros_arguments\b', src, re.M)
-    orch = (PKG_SRC / PACKAGE / 'orchestration.py').read_text()
-    assert re.search(r'^from coil_deploy\.graph import .*\blaunches\b', orch, re.M)
+    assert re.search(r'^from coil_deploy\.contract\.graph import .*\bros_arguments\b', src, re.M)
+    orch = (PKG_SRC / PACKAGE / 'app' / 'orchestration.py').read_text()
+    assert re.search(r'^from coil_deploy\.contract\.graph import .*\blaunches\b', orch, re.M)
     assert 'GraphRun' in (ROOT / 'launch_scripts' / 'bringup.py').read_text()
     assert 'import launch' not in src.split('def ')[0], 'launch imported at module level'
 

@@ -25,5 +25,5 @@ factors:
     values: [0.8, 1.0, 1.2]
 trace_points: 250
 figures:
-  heatmap: [k_e_plant, k_c_plant]
+  heatmap: [beta_scale, k_e_plant]
   envelope_by: beta_scale

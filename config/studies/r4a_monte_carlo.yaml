@@ -1,14 +1,14 @@
 # Study: Monte-Carlo (Sobol/Saltelli design) over the plant's k_e and k_c, the FBG noise and
-# the FBG latency on R4-A (issue 14). Controllers keep the nominal model. Saltelli:
-# samples x (4 + 2) = 16 x 6 = 96 runs of 25 s: about 40 s on 2 cores. Raise samples to 64 or
-# more for tight Sobol indices (the confidence bars in sensitivity.png show the spread).
-# Note: until the supervisor's storage rule copes with noisy or mismatched plants, many noisy
-# samples break with storage_rise; that is a finding of this study, not an error of it.
+# the FBG latency on R4-A (issue 14). Controllers keep the nominal model. Saltelli design:
+# samples x (4 + 2) = 32 x 6 = 192 runs of 25 s, about 2 min on 2 idle cores. Raise samples
+# to 128 or more for tight Sobol indices (the bars in sensitivity.png show the 95 % spread);
+# the first 32 base samples stay the same, so a rerun into the same --out runs only the new.
+# Breaks are findings of the study (e.g. latency near 10 ms), not errors of it.
 name: r4a_monte_carlo
 description: Sobol design over plant k_e, k_c, FBG noise and FBG latency on R4-A
 scenario: ../r4a_deployment.yaml
 design: sobol
-samples: 16                             # Saltelli base samples (a power of 2)
+samples: 32                             # Saltelli base samples (a power of 2)
 seed: 7
 sensor_seed: per_sample                 # each sample its own noise realisation
 factors:

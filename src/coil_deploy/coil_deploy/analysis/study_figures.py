@@ -20,7 +20,8 @@ import numpy as np
 
 FIGURES = ('break_probability.png', 'fe_error_vs_stiffness.png', 'delta_w_envelopes.png',
            'sensitivity.png')
-MAX_LEVELS = 8        # a factor with more distinct values is binned (quantiles)
+MAX_LEVELS = 8        # a drawn factor with more distinct values is binned (quantiles)
+MAX_GRID_LEVELS = 16  # grid values are shown as they are up to this many
 
 
 def write_figures(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
@@ -51,24 +52,23 @@ def write_figures(run_dir: str | Path, out_dir: str | Path | None = None) -> lis
     return written
 
 
-def _levels(series, max_levels: int = MAX_LEVELS):
+def _levels(series, grid: bool = False):
     """(labels per row, ordered level labels): the values, or quantile bins of them."""
     import pandas as pd
     values = series.dropna().unique()
+    max_levels = MAX_GRID_LEVELS if grid else MAX_LEVELS
     if len(values) <= max_levels:
         order = sorted(values)
         return series.map(_fmt), [_fmt(v) for v in order]
     bins = pd.qcut(series, q=min(6, max_levels), duplicates='drop')
-    order = list(bins.cat.categories)
-    return bins.map(lambda b: _fmt_bin(b)), [_fmt_bin(b) for b in order]
+    # labelled by the smallest and largest value in each bin (qcut widens the first edge)
+    names = {b: f'{series[bins == b].min():.3g}-{series[bins == b].max():.3g}'
+             for b in bins.cat.categories}
+    return bins.map(names), [names[b] for b in bins.cat.categories]
 
 
 def _fmt(v) -> str:
     return f'{v:.4g}' if isinstance(v, (float, np.floating)) else str(v)
-
-
-def _fmt_bin(b) -> str:
-    return f'{b.left:.3g}-{b.right:.3g}'
 
 
 def _break_heatmap(ok, frame, factors, options, meta, title, path) -> bool:
@@ -79,9 +79,10 @@ def _break_heatmap(ok, frame, factors, options, meta, title, path) -> bool:
     x_name, y_name = pair[0], pair[-1] if len(pair) > 1 else pair[0]
     if len(factors) == 1:
         y_name = None
-    xl, x_order = _levels(ok[x_name])
+    grid = _grid_factors(meta)
+    xl, x_order = _levels(ok[x_name], x_name in grid)
     if y_name:
-        yl, y_order = _levels(ok[y_name])
+        yl, y_order = _levels(ok[y_name], y_name in grid)
     else:
         yl, y_order = xl.map(lambda _: 'all'), ['all']
     p = np.full((len(y_order), len(x_order)), np.nan)
@@ -92,7 +93,8 @@ def _break_heatmap(ok, frame, factors, options, meta, title, path) -> bool:
             n[i, j] = len(sel)
             if len(sel):
                 p[i, j] = sel.mean()
-    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(x_order), 1.4 + 0.6 * len(y_order)))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 + 0.9 * len(x_order)),
+                                    max(3.0, 1.8 + 0.6 * len(y_order))))
     im = ax.imshow(p, origin='lower', cmap='Reds', vmin=0.0, vmax=1.0, aspect='auto')
     for i in range(len(y_order)):
         for j in range(len(x_order)):
@@ -147,9 +149,10 @@ def _envelopes(ok, frame, factors, options, meta, title, path) -> bool:
         return False
     by = options.get('envelope_by')
     by = by[0] if isinstance(by, list) else by
-    if by is None and factors and ok[factors[0]].nunique() <= MAX_LEVELS:
+    grid = _grid_factors(meta)
+    if by is None and factors and (factors[0] in grid or ok[factors[0]].nunique() <= MAX_LEVELS):
         by = factors[0]
-    labels, order = _levels(traces[by]) if by else (traces['outcome'],
+    labels, order = _levels(traces[by], by in grid) if by else (traces['outcome'],
                                                      sorted(traces['outcome'].unique()))
     t = np.asarray(traces['trace_t'].iloc[0], float)
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -256,10 +259,14 @@ def _sensitivity(ok, frame, factors, options, meta, title, path) -> bool:
     return True
 
 
+def _grid_factors(meta: dict) -> set[str]:
+    return {f['name'] for f in meta['study']['factors'] if f['kind'] == 'grid'}
+
+
 def _label(meta: dict, name: str | None) -> str:
     for f in meta['study']['factors']:
         if f['name'] == name:
             where = ','.join(f['nodes'])
-            return f"{name}: {f['parameter']} @ {where}" + (' (x base)' if f['relative']
-                                                             else '')
+            return f"{name}\n{f['parameter']} @ {where}" + (' (x base)' if f['relative']
+                                                              else '')
     return name or ''

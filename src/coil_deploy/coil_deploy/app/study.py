@@ -26,6 +26,7 @@ import json
 import math
 import os
 import platform
+import signal
 import socket
 import sys
 import tempfile
@@ -914,6 +915,9 @@ def main(argv=None) -> int:
     except (StudyError, ScenarioError) as exc:
         print(f'error: invalid study: {exc}', file=sys.stderr)
         return EXIT_INVALID
+    def stop(signum, frame):      # SIGTERM (a batch system's stop) as Ctrl-C: keep results
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)
     try:
         stats = run_study(study, Path(args.out), args.scheduler, args.workers,
                           retry_failed=args.retry_failed, figures=not args.no_figures)

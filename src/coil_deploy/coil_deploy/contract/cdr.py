@@ -39,14 +39,6 @@ class _Layout:
         self._const += data
         self.offset += len(data)
 
-    def const_bool(self, value: bool) -> None:
-        self._const += b'\x01' if value else b'\x00'
-        self.offset += 1
-
-    def const_u8(self, value: int) -> None:
-        self._const += struct.pack('<B', value)
-        self.offset += 1
-
     def dynamic(self, fmt: str, align: int, size: int) -> None:
         self._align(align)
         self._flush()

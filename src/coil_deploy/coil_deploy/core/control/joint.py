@@ -87,10 +87,6 @@ class JointController:
         return JointCommand(tau=(tau1, tau2), target=target, q_star=(qs1, qs2),
                             force_estimate=fe, force_direction=(ux, uy), ik=ik)
 
-    def freeze(self, target: tuple[float, float], q_star: tuple[float, float]) -> None:
-        """Hold these targets from now on (called when the break arrives)."""
-        self.frozen = (target, q_star)
-
 
 def stiffness_check(model: Model, q1: float, q2: float) -> tuple[float, float]:
     """Eigenvalues of K + dg/dq at q* (errata 12): both must be positive for stability.

@@ -532,5 +532,14 @@ def check_consistency(scenario: Scenario) -> None:
                             f"{v['faults.fbg_dropout_start']:g} s is before the second FBG "
                             f"sample ({1.0 / v['sensors.fbg_rate']:g} s): a stream that never "
                             'delivered cannot be told stale')
+    # the storage rule's noise allowance must cover the noise the plant's FBG has
+    # (supervisor.storage_fbg_noise; the supervisor node does not see sensors.fbg_noise)
+    if 'sensors.fbg_noise' in v and 'supervisor.storage_fbg_noise' in v and \
+            v['sensors.fbg_noise'] > v['supervisor.storage_fbg_noise']:
+        raise ScenarioError(f"parameter 'sensors.fbg_noise' = {v['sensors.fbg_noise']:g} rad "
+                            "exceeds 'supervisor.storage_fbg_noise' = "
+                            f"{v['supervisor.storage_fbg_noise']:g} rad: the storage-function "
+                            'rule would break on the noise; raise the latter to at least the '
+                            'former')
     flat = v['model.wall_polygon']
     wall_polygon(tuple(zip(flat[0::2], flat[1::2])))     # simple, convex, non-empty

@@ -163,9 +163,6 @@ class Plant:
                 st.injected += inj * h
         self.tick += n
 
-    def step(self) -> None:
-        self.advance(1)
-
     def next_event(self, period: int) -> int:
         """Ticks until the next tick at which something happens (control tick or a sensor
         sample taken or published)."""

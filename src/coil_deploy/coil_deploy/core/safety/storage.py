@@ -76,7 +76,8 @@ from collections import deque
 
 from coil_deploy.core.model.catheter import Model
 
-NOISE_SIGMAS = 5.0      # Z of (S10): two-sided 5 sd at both ends, < 1e-6 per compared pair
+NOISE_SIGMAS = 4.5      # Z of (S10): Z (sd_t + sd_a) >= Z sqrt(2) sd of the difference of two
+                        # fit errors: P(false rise) <= Phi_c(6.36) = 1e-10 per compared pair
 KAPPA_POINTS = 33       # grid of (S5): dk/4 s_max <= 1.2e-5 J at |F_e| = 0.2 N, eps = 0.2
 
 

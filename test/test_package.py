@@ -351,7 +351,10 @@ MODULE_KEYS: dict[str, str | None] = {
     'mpl_toolkits': 'python3-matplotlib',
     'trimesh': 'python3-trimesh-pip',
     'rosbags': None,
+    # robustness studies (app/study.py, not part of the node graph): PyPI only
+    **{m: None for m in ('dask', 'distributed', 'pandas', 'pyarrow', 'SALib')},
 }
+STUDY_ONLY = {'dask', 'distributed', 'pandas', 'pyarrow', 'SALib'}
 PIP_ONLY = {m for m, k in MODULE_KEYS.items() if k is None or k.endswith('-pip')}
 # rosdep key -> the Ubuntu 24.04 apt package it installs (docker/Dockerfile must have them)
 APT_OF_KEY = {k: k for k in ('python3-numpy', 'python3-scipy', 'python3-shapely',
@@ -421,7 +424,10 @@ def test_dependencies_without_an_apt_rosdep_key_are_explained():
                            (ROOT / 'requirements.txt').read_text(), re.M))
     assert set(pins) == {'rosbags', 'trimesh'}, 'the Dockerfile installs these pins'
     assert f"rosbags=={pins['rosbags']}" in readme, 'docker/README.md: the native pip pin'
-    assert PIP_ONLY == {'rosbags', 'trimesh'}
+    assert PIP_ONLY - STUDY_ONLY == {'rosbags', 'trimesh'}
+    # the study engine's libraries are no run-time dependency of the graph: said so
+    assert re.search(r'<!--[^>]*study[^>]*-->', xml, re.S), 'package.xml: no study comment'
+    assert re.search(r'python -m coil_deploy\.study', readme), 'docker/README.md: studies'
 
 
 # -- the launch file --------------------------------------------------------------------

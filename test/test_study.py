@@ -51,9 +51,8 @@ def write(tmp: Path, doc: dict, name: str = 'study.yaml') -> Path:
 
 @pytest.fixture(scope='module')
 def client():
-    from dask.distributed import Client, LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
+    from dask.distributed import Client
+    cluster = st.local_cluster(2)
     c = Client(cluster)
     yield c
     c.close()

@@ -28,6 +28,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- trimesh has no apt package on Ubuntu 24.04: its rosdep key is the pip one. -->
   <exec_depend>python3-trimesh-pip</exec_depend>
+  <!-- The robustness studies (python -m coil_deploy.study: dask, distributed, pandas,
+       pyarrow, SALib, pinned in requirements.txt) are no dependency of the node graph:
+       they run from the project's .venv or on a Dask cluster, not from this package. -->
   <!-- rosbags (bag I/O, pinned in requirements.txt) has no rosdep key at all (neither
        apt nor pip in rosdistro's rosdep/python.yaml): install it with
        `pip install rosbags==<pin>` (docker/Dockerfile does); a key here would make

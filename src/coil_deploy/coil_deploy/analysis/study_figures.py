@@ -183,8 +183,8 @@ SENSITIVITY_OUTPUTS = ('broke', 'f_e_final_err_abs_pct')
 
 def sensitivity(ok, factors: Sequence[str], meta: dict, output: str) -> dict[str, Any]:
     """Indices of each factor for ``output``: Sobol S1, ST (and 95 % half-widths) for a
-    Sobol (Saltelli) design, else |Spearman rho|. Rows missing from a Saltelli block drop
-    that block."""
+    Sobol (Saltelli) design, else |Spearman rho|. A Saltelli block with a missing or NaN
+    output (failed sample, or a break for the force error) is left out."""
     design = meta['design']
     y_all = _output(ok, output)
     if design['kind'] == 'sobol':
@@ -220,8 +220,11 @@ def sensitivity(ok, factors: Sequence[str], meta: dict, output: str) -> dict[str
 
 
 def _output(ok, output: str) -> np.ndarray:
+    """The output per row; |F_e(T) error| only where the run completed (after a break F_e
+    is that of the frozen target: it would rank what breaks, not the force error)."""
     if output == 'f_e_final_err_abs_pct':
-        return np.abs(ok['f_e_final_err_pct'].to_numpy(float))
+        err = np.abs(ok['f_e_final_err_pct'].to_numpy(float))
+        return np.where(ok['outcome'].to_numpy() == 'completed', err, np.nan)
     return ok[output].to_numpy(float)
 
 
@@ -250,7 +253,8 @@ def _sensitivity(ok, frame, factors, options, meta, title, path) -> bool:
             ax.set_xlabel('|Spearman rank correlation|')
         ax.set_yticks(y, [names[i] for i in order], fontsize=8)
         ax.invert_yaxis()
-        ax.set_title(f'output: {output}', fontsize=9)
+        ax.set_title(f'output: {output}' + (' (completed runs)' if output ==
+                                             'f_e_final_err_abs_pct' else ''), fontsize=9)
         ax.grid(alpha=0.3, axis='x')
     fig.suptitle(f'{title}: sensitivity ranking of the factors', fontsize=10)
     fig.tight_layout()

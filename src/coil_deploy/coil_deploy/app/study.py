@@ -769,14 +769,22 @@ def _execute(client, study: Study, out: Path, todo: Sequence[Sample], stream,
 
 
 def _client(scheduler: str | None, workers: int | None):
-    import logging
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
     if scheduler:
         return Client(scheduler, timeout='30s'), None
-    n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = local_cluster(workers or os.cpu_count() or 1)
     return Client(cluster), cluster
+
+
+def local_cluster(n_workers: int, silence_logs: int | None = None):
+    """The embedded engine: one single-threaded worker process per core, on loopback only,
+    no dashboard (the scheduler's plain HTTP routes go to a free loopback port, not 8787)."""
+    import logging
+    from dask.distributed import LocalCluster
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                        host='127.0.0.1', dashboard_address=None,
+                        scheduler_kwargs={'dashboard_address': '127.0.0.1:0'},
+                        silence_logs=logging.ERROR if silence_logs is None else silence_logs)
 
 
 def _engine(client, scheduler: str | None) -> dict:

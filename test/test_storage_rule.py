@@ -59,7 +59,11 @@ def test_r4a_with_1_mrad_fbg_noise_completes(tmp_path):
     assert out.completed, out.break_reason
 
 
-def test_without_the_noise_allowance_the_noise_breaks(tmp_path):
+def test_without_the_noise_allowance_the_noise_breaks(tmp_path, monkeypatch):
+    # load_scenario refuses plant noise beyond the rule's allowance (the last test below);
+    # bypassed here to show what that check protects against
+    from coil_deploy.core.params import table
+    monkeypatch.setattr(table, 'check_consistency', lambda scenario: None)
     out = run(scenario(tmp_path, R4A, NOISE_1MRAD,
                        SUP % 'storage_fbg_noise: 0.0, storage_window: 0.0'))
     assert code(out.break_reason) == 'storage_rise', out.break_reason

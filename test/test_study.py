@@ -126,7 +126,16 @@ def test_resume_skips_finished_samples(small, client):
     assert all(p.is_file() for p in removed)
     pd.testing.assert_frame_equal(table(out), before)
     again = st.run_study(study, out, client=client, figures=False, stream=io.StringIO())
-    assert again['ran'] == 0 and again['skipped'] == 8
+    assert again['ran'] == 0 and again['skipped'] == 8 and again['stale_kept'] == 0
+    # a record computed by other source is kept with a warning, or rerun on request
+    rec = json.loads(kept[0].read_text())
+    kept[0].write_text(json.dumps({**rec, 'code': 'other'}))
+    log = io.StringIO()
+    stale = st.run_study(study, out, client=client, figures=False, stream=log)
+    assert stale['ran'] == 0 and stale['stale_kept'] == 1 and 'other coil_deploy' in log.getvalue()
+    rerun = st.run_study(study, out, client=client, figures=False, rerun_stale=True,
+                         stream=io.StringIO())
+    assert rerun['ran'] == 1 and json.loads(kept[0].read_text())['code'] == rec['code']
 
 
 def test_same_seed_same_table_other_seed_other_table(small, client, tmp_path):

@@ -7,6 +7,11 @@
 name: r4a_monte_carlo
 description: Sobol design over plant k_e, k_c, FBG noise and FBG latency on R4-A
 scenario: ../r4a_deployment.yaml
+set:                                    # the supervisor's storage rule is told the worst case
+  safety_supervisor:                    # it must allow for (it sees neither the plant's noise
+    supervisor:                         # nor its stiffness)
+      storage_fbg_noise: 0.002          # rad, >= the largest fbg_noise drawn below
+      storage_model_mismatch: 0.4       # -, k_e, k_c within +-40 % (the draws stay in x0.7..1.4)
 design: sobol
 samples: 32                             # Saltelli base samples (a power of 2)
 seed: 7

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import functools
 import hashlib
 import itertools
 import json
@@ -183,7 +184,7 @@ def load_study(path: str | Path) -> Study:
         node = _node_name(node, f"{where}: set")
         if not isinstance(params, Mapping):
             raise StudyError(f"{where}: set: '{node}' must map parameter names to values")
-        for name, value in params.items():
+        for name, value in _dotted(params).items():
             spec = _spec(name, f'{where}: set: {node}')
             _declared(spec, node, f'{where}: set')
             try:
@@ -360,6 +361,17 @@ def _factor(name: str, body: Any, base, base_files, where: str, warnings: list) 
     params = {k: nums[k] for k in need if k not in ('low', 'high')}
     return Factor(name, spec.name, nodes, kind, params=params, low=low, high=high,
                   relative=relative)
+
+
+def _dotted(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Nested keys as dotted names, as in a parameter file (model: {k: v} is model.k)."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(_dotted(value, f'{prefix}{key}.'))
+        else:
+            out[f'{prefix}{key}'] = value
+    return out
 
 
 def _resolved(spec, value, relative: bool, base_value, where: str):
@@ -541,13 +553,28 @@ def _load(files: Mapping[str, Mapping[str, Any]]):
 # -- one sample (runs on a Dask worker) ------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """sha256 (16 hex) of the package's source (.py, .c): which code computed a sample. The
+    sample key hashes only the parameters, so a resume after a code change would otherwise
+    mix results of two versions without a word."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob('*')):
+        if path.suffix in ('.py', '.c') and '__pycache__' not in path.parts:
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+
 def run_sample(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one sample in this process; return its record (never raises on a bad sample).
 
     ``task``: key, index, scenario_yaml, trace_points, bag_dir (None: no bag)."""
     record: dict[str, Any] = {'key': task['key'], 'status': 'ok', 'error': None,
                               'error_type': None, 'host': socket.gethostname(),
-                              'pid': os.getpid()}
+                              'pid': os.getpid(), 'code': code_fingerprint()}
     t0 = time.perf_counter()
     try:
         record.update(_simulate(task))
@@ -675,7 +702,8 @@ class Progress:
 
 def run_study(study: Study, out: Path, scheduler: str | None = None,
               workers: int | None = None, client=None, retry_failed: bool = False,
-              figures: bool = True, stream=sys.stderr) -> dict[str, Any]:
+              rerun_stale: bool = False, figures: bool = True,
+              stream=sys.stderr) -> dict[str, Any]:
     """Run the samples of ``study`` not yet in ``out``; write results, study.json, figures.
 
     ``client``: an existing dask.distributed Client (else one is made: ``scheduler`` address
@@ -690,17 +718,27 @@ def run_study(study: Study, out: Path, scheduler: str | None = None,
     for s in samples:
         unique.setdefault(s.key, s)
     todo = []
+    stale = 0
+    code = code_fingerprint()
     for key, s in unique.items():
         rec = _read_record(sample_dir / f'{key}.json')
-        if rec is None or (retry_failed and rec.get('status') != 'ok'):
+        old_code = rec is not None and rec.get('code') != code
+        stale += old_code and not rerun_stale
+        if rec is None or (retry_failed and rec.get('status') != 'ok') or \
+                (rerun_stale and old_code):
             todo.append(s)
     for w in study.warnings:
         print(f'warning: {w}', file=stream)
+    if stale:
+        print(f'warning: {stale} finished samples in {sample_dir} were computed by other '
+              f'coil_deploy source (now {code}); they are kept (--rerun-stale reruns them)',
+              file=stream)
     print(f'study {study.name}: {len(samples)} samples ({study.design}), '
           f'{len(unique) - len(todo)} already in {sample_dir}, {len(todo)} to run',
           file=stream, flush=True)
     stats = {'total': len(samples), 'unique': len(unique), 'ran': 0,
-             'skipped': len(unique) - len(todo), 'failed': 0, 'interrupted': False}
+             'skipped': len(unique) - len(todo), 'stale_kept': stale, 'failed': 0,
+             'interrupted': False, 'code': code}
     engine: dict[str, Any] = {}
     cluster = None
     own_client = client is None
@@ -841,6 +879,7 @@ def merge_results(study: Study, out: Path, samples: Sequence[Sample]):
             row[f.name] = json.dumps(v) if isinstance(v, list) else v
         row['status'] = rec.get('status')
         row['error'] = rec.get('error')
+        row['code'] = rec.get('code')
         for name in SCALAR_OUTPUTS:
             if name == 'stiffness':
                 if name in keep:
@@ -908,6 +947,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                     'one per core)')
     ap.add_argument('--retry-failed', action='store_true', help='rerun samples recorded as '
                     'failed (by default a rerun skips every finished sample)')
+    ap.add_argument('--rerun-stale', action='store_true', help='rerun finished samples that '
+                    'other coil_deploy source computed (by default they are kept, with a '
+                    'warning)')
     ap.add_argument('--no-figures', action='store_true', help='write no figures')
     return ap.parse_args(argv)
 
@@ -928,7 +970,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, stop)
     try:
         stats = run_study(study, Path(args.out), args.scheduler, args.workers,
-                          retry_failed=args.retry_failed, figures=not args.no_figures)
+                          retry_failed=args.retry_failed, rerun_stale=args.rerun_stale,
+                          figures=not args.no_figures)
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return EXIT_INTERRUPTED

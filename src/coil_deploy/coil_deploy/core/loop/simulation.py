@@ -17,24 +17,23 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Protocol
+from typing import Any, Callable, Protocol
 
-from coil_deploy.core.control.base import BaseCommand, base_controller_from_values
+from coil_deploy.core.control.base import base_controller_from_values
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule, growth_from_values
-from coil_deploy.core.control.joint import JointCommand, JointController
+from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.model.catheter import Model, model_from_values
 from coil_deploy.core.loop.schedule import Schedule
-from coil_deploy.core.loop.steps import (BaseStep, FBG, FLUORO, GROWTH, GrowthStep, INJECTION,
-                                         JointStep, OperatorStep, REGION_PERIOD_S, STATUS,
-                                         TIP_TARGET, DIAGNOSTICS_PERIOD_S, DIAGNOSTICS,
+from coil_deploy.core.loop.steps import (BREAK, BaseStep, FBG, FLUORO, GROWTH, GrowthStep, INJECTION,
+                                         JointStep, OperatorStep, SupervisorStep, REGION_PERIOD_S, STATUS,
+                                         TIP_TARGET, DIAGNOSTICS,
                                          FORCE_ESTIMATE, JOINT_TARGETS, MARKERS, TORQUE, WDOT,
                                          DELTA_W)
-from coil_deploy.contract.wire import supervisor_status
 from coil_deploy.core.growth.source import max_growth_rate
 from coil_deploy.core.params.table import Scenario, scenario_for_node
 from coil_deploy.core.plant.physics import Plant, plant_from_values
-from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
+from coil_deploy.core.safety.supervisor import supervisor_from_values
 
 
 class Sink(Protocol):
@@ -118,6 +117,8 @@ class NodeSet:
         self.joint_step = JointStep(sched['joint_controller'], self.models['joint_controller'],
                                     self.joint, jv['growth.initial_helix_length'])
         self.base_step = BaseStep(sched['base_controller'], self.region_base, self.base)
+        self.supervisor_step = SupervisorStep(sched['safety_supervisor'], self.supervisor,
+                                              sv['growth.initial_helix_length'])
 
 
 def run(scenario: Scenario, sink: Sink | None = None,
@@ -130,26 +131,23 @@ def run(scenario: Scenario, sink: Sink | None = None,
     The profiles are sin(phi)(s) of geometric growth for the estimator, the plant and the
     base controller (each node's own view; None: constant growth)."""
     nodes = NodeSet(scenario, growth_profile, plant_profile, base_profile)
-    plant, sup = nodes.plant, nodes.supervisor
+    plant, sup, sup_step = nodes.plant, nodes.supervisor, nodes.supervisor_step
     steps = (nodes.operator_step, nodes.growth_step, nodes.joint_step, nodes.base_step)
-    model = nodes.models['joint_controller']
     P, h = nodes.period, nodes.h
     emit = sink.emit if sink is not None else None
     trace = Trace()
     region_every = max(1, int(round(REGION_PERIOD_S / (P * h)))) * P
-    diag_every = max(1, int(round(DIAGNOSTICS_PERIOD_S / (P * h)))) * P
 
     sensors: dict[str, dict[int, Any]] = {FBG: {}, FLUORO: {}}     # stamp tick -> values
     last_fbg = last_fluoro = None
     # The previous control tick's outputs of every node (what a node reads at tick k)
     published: dict[str, Any] = {}
     prev_broken = False
-    prev_commands: tuple[float, ...] = ()
     end_tick = nodes.duration_ticks
     break_tick = None
     t0 = time.perf_counter()
     if emit:
-        emit('/safety/break', 0, False)
+        emit(BREAK, 0, False)
     k = 0
     while True:
         sensed = plant.sense()
@@ -159,13 +157,13 @@ def run(scenario: Scenario, sink: Sink | None = None,
         if 'fbg' in sensed:
             last_fbg = sensed['fbg']
             sensors[FBG][last_fbg.tick] = last_fbg.values
-            sup.sensor_sample(FBG, last_fbg.tick * h, last_fbg.values, t_next)
+            sup_step.sample(FBG, last_fbg.tick * h, last_fbg.values, t_next)
             if emit:
                 emit(FBG, last_fbg.tick, last_fbg.values)
         if 'fluoro' in sensed:
             last_fluoro = sensed['fluoro']
             sensors[FLUORO][last_fluoro.tick] = last_fluoro.values
-            sup.sensor_sample(FLUORO, last_fluoro.tick * h, last_fluoro.values, t_next)
+            sup_step.sample(FLUORO, last_fluoro.tick * h, last_fluoro.values, t_next)
             if emit:
                 emit(FLUORO, last_fluoro.tick, last_fluoro.values)
         if k % P == 0:
@@ -190,30 +188,17 @@ def run(scenario: Scenario, sink: Sink | None = None,
                 outputs.update((topic, payload) for topic, payload in out.items()
                                if topic != DIAGNOSTICS)
             # The supervisor on the sensors of k and the node outputs of k - P
+            verdict = sup_step.step(k, {topic: _reading(topic, tick, sensors, published,
+                                                        prev_broken)
+                                        for topic, tick in sup_step.requirements(k)})
+            broken_now = verdict[STATUS][0]
             bends = last_fbg.values if last_fbg else None
-            w_meas = last_fluoro.values[0] if last_fluoro else None
-            if bends is not None and w_meas is not None:
-                growth_prev = published.get(GROWTH)
-                force_prev = published.get(FORCE_ESTIMATE)
-                sin = SupervisorInputs(
-                    t=t, bends=bends, w=w_meas,
-                    t_c=growth_prev[0] if growth_prev else nodes.joint_step.t_c0,
-                    force_estimate=force_prev[0] if force_prev else 0.0,
-                    commands=prev_commands)
-                sup.stale(t, t)                  # sim time: the newest sample's stamp
-                status = sup.update(sin)
-            else:
-                status = sup.state
-            broken_now = status.broken
             if emit:
-                emit('/safety/status', k, (status.broken, status.reason))
-                if broken_now and not prev_broken:
-                    emit('/safety/break', k, True)
+                for topic, payload in verdict.items():
+                    emit(topic, k, payload)
                 if k % region_every == 0:
                     emit(MARKERS, k, ('scene', {'plant': plant, 'region': nodes.region_base,
                                                 'w': plant.w}))
-                if k % diag_every == 0 or (broken_now and not prev_broken):
-                    emit(DIAGNOSTICS, k, [supervisor_status(status.broken, status.reason)])
             # Trace for the summary
             commanded = FORCE_ESTIMATE in outputs        # the joint controller had sensors
             trace.t.append(t)
@@ -235,8 +220,6 @@ def run(scenario: Scenario, sink: Sink | None = None,
                 break_tick = k
                 end_tick = min(end_tick, k + nodes.post_break_ticks)
             published, prev_broken = outputs, broken_now
-            prev_commands = ((tuple(outputs[TORQUE]) if commanded else ())
-                             + (outputs[WDOT], outputs[INJECTION]))
             if progress and k % (50 * P) == 0:
                 progress(k / max(1, end_tick))
             if k >= end_tick:
@@ -260,5 +243,10 @@ def _reading(topic: str, tick: int, sensors: dict, published: dict, broken: bool
         return values if topic == FBG else values[0]
     if topic == STATUS:
         return broken
-    payload = published[topic]
+    payload = published.get(topic)
+    if payload is None:
+        return None
+    if topic == FORCE_ESTIMATE:       # |F_e,est| of the wrench, as the supervisor decodes it
+        f, ux, uy = payload
+        return -math.hypot(-f * ux, -f * uy)
     return payload[0] if topic == GROWTH else payload

@@ -28,6 +28,8 @@ Payloads (what the per-topic encoders of bag/encoders.py turn into messages):
 /coil/growth                    (t_c, m_c, r_t, r_m)
 /visualization/markers          ('target', (x*, y*))
 /diagnostics                    [status entries] (wire.status_entry)
+/safety/status                  (broken, reason)
+/safety/break                   True (once, when the break is issued)
 =============================== ===============================================
 """
 
@@ -37,17 +39,19 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
-from coil_deploy.contract.wire import status_entry
+from coil_deploy.contract.wire import status_entry, supervisor_status
 from coil_deploy.core.control.base import BaseController
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule
 from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.safety.supervisor import Supervisor, SupervisorInputs
 
 FBG = '/fbg/joint_states'
 FLUORO = '/fluoro/base_displacement'
 STATUS = '/safety/status'
+BREAK = '/safety/break'
 GROWTH = '/coil/growth'
 INJECTION = '/coil/injection_rate_cmd'
 TORQUE = '/catheter/tendon_torque_cmd'
@@ -291,3 +295,102 @@ class BaseStep(Step):
                                             ('wdot_m_s', f'{wdot:.6g}')])
         self.last_command = bc
         return out
+
+
+class SupervisorStep(Step):
+    """The safety supervisor's verdict of each control tick (Eq. 4-24 and the rules of
+    core/safety/supervisor.py) on the sensors of the tick and the other nodes' outputs of
+    the tick before; every sensor sample is also checked on arrival (``sample``).
+
+    A node found lost (``lost``, decided by its carrier with core/safety/liveness.py) is
+    a break; from then on the step needs the sensors only and holds that node's newest
+    output (inputs it no longer requires may still be passed: the newest known values).
+    """
+
+    name = 'safety_supervisor'
+
+    def __init__(self, schedule: Schedule, supervisor: Supervisor, t_c0: float) -> None:
+        super().__init__(schedule)
+        self.supervisor, self.t_c0 = supervisor, t_c0
+        self.silent: list[str] = []          # the lost nodes' outputs (their names)
+        self.lost_reason = ''
+        self.announced = False               # the break has gone out on /safety/break
+        self.last_inputs: SupervisorInputs | None = None
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        s, prev = self.schedule, self.previous(k)
+        need = [(FBG, s.fbg_tick(k)), (FLUORO, s.fluoro_tick(k))] if s.sensors_at(k) else []
+        if prev is not None and not self.silent:      # after a lost node: sensors only
+            need += [(GROWTH, prev), (TORQUE, prev), (WDOT, prev), (INJECTION, prev)]
+            if s.sensors_at(prev):
+                need.append((FORCE_ESTIMATE, prev))
+        return need
+
+    def sample(self, topic: str, stamp: float, values, t: float,
+               wall: float | None = None) -> bool:
+        """Check one sensor sample on arrival (whoever sent it); ``t``: the time a break
+        decided now is stamped with. Returns whether this sample broke."""
+        was = self.supervisor.state.broken
+        self.supervisor.sensor_sample(topic, stamp, values, t, wall)
+        return self.supervisor.state.broken and not was
+
+    def inputs_at(self, t: float, inputs: Mapping[str, Any], commanded: bool = True
+                  ) -> SupervisorInputs:
+        """The rule inputs from the step inputs (a lost node's newest output, else the
+        initial values: t_c0, no force, no commands)."""
+        t_c = inputs.get(GROWTH)
+        force = inputs.get(FORCE_ESTIMATE) if commanded else None
+        tau = inputs.get(TORQUE)
+        return SupervisorInputs(
+            t=t, bends=inputs[FBG], w=inputs[FLUORO], t_c=self.t_c0 if t_c is None else t_c,
+            force_estimate=0.0 if force is None else force,
+            commands=(tuple(tau) if tau is not None else ()) + (
+                inputs.get(WDOT) if inputs.get(WDOT) is not None else 0.0,
+                inputs.get(INJECTION) if inputs.get(INJECTION) is not None else 0.0))
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        s = self.schedule
+        if inputs.get(FBG) is not None and inputs.get(FLUORO) is not None:
+            prev = self.previous(k)
+            t = k * s.h
+            if prev is None:
+                inp = SupervisorInputs(t=t, bends=inputs[FBG], w=inputs[FLUORO],
+                                       t_c=self.t_c0, force_estimate=0.0, commands=())
+            else:
+                inp = self.inputs_at(t, inputs, s.sensors_at(prev))
+            self.last_inputs = inp
+            self.supervisor.stale(t, t)              # sim time: the newest sample's stamp
+            state = self.supervisor.update(inp)
+            if self.silent and not state.broken:
+                state = self.supervisor.force_break(t, self.lost_reason)
+        else:
+            state = self.supervisor.state
+        return self.verdict(k, state)
+
+    def verdict(self, k: int, state) -> dict[str, Any]:
+        """/safety/status every tick; /safety/break and the reason on /diagnostics once
+        when the break is issued; /diagnostics every second."""
+        out: dict[str, Any] = {STATUS: (state.broken, state.reason)}
+        first = state.broken and not self.announced
+        if first:
+            self.announced = True
+            out[BREAK] = True
+        if (k // self.schedule.period) % self.diag_every == 0 or first:
+            out[DIAGNOSTICS] = [supervisor_status(state.broken, state.reason)]
+        return out
+
+    def lost(self, names: list[str], reason: str) -> None:
+        """Nodes found lost: break with ``reason``; later ticks go on from the sensors."""
+        self.silent = sorted(set(self.silent) | set(names))
+        self.lost_reason = reason
+
+    def reset(self, now: float) -> tuple[bool, str]:
+        """/safety/reset: clear the break only when no rule fails (says which one does)."""
+        if not self.supervisor.state.broken:
+            return True, 'no break to clear'
+        if self.last_inputs is None:
+            return False, 'break kept: no sensor data yet'
+        ok, text = self.supervisor.reset(self.last_inputs, now)
+        if ok:
+            self.announced = False
+        return ok, text

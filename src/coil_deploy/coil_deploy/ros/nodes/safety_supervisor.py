@@ -21,7 +21,10 @@ from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
-from coil_deploy.core.safety.supervisor import SupervisorInputs, supervisor_from_values
+from coil_deploy.core.safety.supervisor import supervisor_from_values
+from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
+                                         INJECTION, STATUS, TORQUE, WDOT, SupervisorStep)
+from coil_deploy.bag.encoders import encode
 from coil_deploy.ros.common import (TickInputs, joint_values, run_node, subscribe, topic_qos,
                                       vector_values)
 from coil_deploy.ros.control_node import ControlNode
@@ -46,10 +49,16 @@ class SafetySupervisorNode(ControlNode):
         self.model = model_from_values(v)
         region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
         self.core = supervisor_from_values(v, self.model, region, self.realtime)
-        self.t_c0 = v['growth.initial_helix_length']
+        # the logic of the verdict (core/loop/steps.py); this node adds the watchdogs
+        self.step = SupervisorStep(self.sched, self.core, v['growth.initial_helix_length'])
         q = topic_qos
         self.fbg, self.fluoro, self.growth = TickInputs(), TickInputs(), TickInputs()
         self.torque, self.wdot, self.injection, self.force = (TickInputs() for _ in range(4))
+        # input topic -> (name in the watchdog's messages, store)
+        self.inputs = {FBG: ('fbg', self.fbg), FLUORO: ('fluoro', self.fluoro),
+                       GROWTH: ('growth', self.growth), TORQUE: ('torque', self.torque),
+                       WDOT: ('wdot', self.wdot), INJECTION: ('injection', self.injection),
+                       FORCE_ESTIMATE: ('force_estimate', self.force)}
         for topic, cb in (('/fbg/joint_states', self._on_fbg),
                           ('/fluoro/base_displacement', self._on_fluoro),
                           ('/coil/growth', self._on_growth),
@@ -63,11 +72,7 @@ class SafetySupervisorNode(ControlNode):
         self.pub_break = self.create_publisher(Bool, '/safety/break', q('/safety/break'))
         self.pub_break.publish(wire.safety_break(False))
         self.create_service(Trigger, '/safety/reset', self._on_reset)
-        self.last_inputs: SupervisorInputs | None = None
-        self.announced = False
         self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
-        self.silent: list[str] = []          # topics of a lost node (watchdog)
-        self.watchdog_reason = ''
         self._sensors_wall = None
         self._sensors_tick = -1
         self._verdict_wall = time.monotonic()
@@ -91,10 +96,9 @@ class SafetySupervisorNode(ControlNode):
 
     def _check_sample(self, topic: str, ns: int, values) -> None:
         """Every sample, whoever sent it, is checked on arrival (core.sensor_checks)."""
-        was = self.core.state.broken
-        self.core.sensor_sample(topic, ns * 1e-9, values, self._now_t(),
-                                time.monotonic() if self.realtime else None)
-        if self.realtime and self.core.state.broken and not was:
+        broke = self.step.sample(topic, ns * 1e-9, values, self._now_t(),
+                                 time.monotonic() if self.realtime else None)
+        if self.realtime and broke:
             self._publish_now()
 
     def _on_fbg(self, data: bytes) -> None:
@@ -112,7 +116,7 @@ class SafetySupervisorNode(ControlNode):
         """Realtime: a break decided outside a sensor callback goes out at once."""
         self.count = getattr(self, 'count', 0) + 1
         self._publish(self._verdict(self.get_clock().now().nanoseconds, self.core.state,
-                                    self.count))
+                                    self.count * self.P))
 
     def _realtime_watch(self) -> None:
         """Realtime: a sensor stream silent for longer than supervisor.sensor_timeout
@@ -151,7 +155,7 @@ class SafetySupervisorNode(ControlNode):
         """A writer without liveliness whose output is due and missing: that node is lost
         (lockstep: its output of the tick before is needed now; realtime: nothing from it
         for two control periods)."""
-        if self.last_inputs is None:
+        if self.step.last_inputs is None:
             return          # (before the start, start-up load can starve DDS of a lease)
         now = time.monotonic()
         if self.realtime:
@@ -206,16 +210,8 @@ class SafetySupervisorNode(ControlNode):
         self._put(self.force, ns, -math.hypot(f[0], f[1]))
 
     def requirements(self, k: int) -> list:
-        s, prev = self.sched, self.sched.previous(k)
-        need = []
-        if s.sensors_at(k):
-            need += [('fbg', self.fbg, s.fbg_tick(k)), ('fluoro', self.fluoro, s.fluoro_tick(k))]
-        if prev is not None and not self.silent:    # after a lost node: sensors only
-            need += [('growth', self.growth, prev), ('torque', self.torque, prev),
-                     ('wdot', self.wdot, prev), ('injection', self.injection, prev)]
-            if s.sensors_at(prev):
-                need.append(('force_estimate', self.force, prev))
-        return need
+        return [(self.inputs[topic][0], self.inputs[topic][1], tick)
+                for topic, tick in self.step.requirements(k)]
 
     def _watchdog(self) -> None:
         """Lockstep heartbeat check (steady clock): the plant's sensors of the tick have
@@ -223,7 +219,7 @@ class SafetySupervisorNode(ControlNode):
         timeout: that node is lost. Break, naming it; then work from the sensors alone."""
         self._check_lost()
         k = self.next_tick
-        if self.realtime or self.silent or k > self.end_tick or k == 0:
+        if self.realtime or self.step.silent or k > self.end_tick or k == 0:
             return
         s = self.sched
         sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
@@ -250,8 +246,8 @@ class SafetySupervisorNode(ControlNode):
         """Break for a lost node (watchdog: ``waited`` s without its output; liveliness:
         None) and go on from the sensors alone."""
         s = self.sched
-        self.silent = sorted(set(self.silent) | {m.split('@')[0] for m in missing})
-        self.watchdog_reason = self._lost_text(self.silent, k - self.P, waited, since)
+        names = sorted(set(self.step.silent) | {m.split('@')[0] for m in missing})
+        self.step.lost(names, self._lost_text(names, k - self.P, waited, since))
         sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
                                              self.fluoro.get(s.fluoro_tick(k)) is not None)
         if sensors_in:
@@ -261,8 +257,8 @@ class SafetySupervisorNode(ControlNode):
         # is re-issued as a break, so the plant can hold the lost command and stop
         # injection and base motion.
         prev = k - self.P
-        state = self.core.force_break(prev * s.h, self.watchdog_reason)
-        outputs = self._verdict(prev * s.h_ns, state, prev // self.P)
+        state = self.core.force_break(prev * s.h, self.step.lost_reason)
+        outputs = self._verdict(prev * s.h_ns, state, prev)
         given = [d for p, d in self.done.get(prev, []) if p is self.pub_status]
         if given != [d for p, d in outputs if p is self.pub_status]:
             self._publish(outputs)          # (not when that verdict was a break already)
@@ -285,80 +281,48 @@ class SafetySupervisorNode(ControlNode):
                 and store.latest_tick is not None]
 
     def compute(self, k: int, ns: int) -> list:
-        s = self.sched
+        s, prev = self.sched, self.sched.previous(k)
+        inputs = {}
         if s.sensors_at(k):
-            prev = s.previous(k)
-            if prev is None:
-                t_c, force, commands = self.t_c0, 0.0, ()
-            else:
-                held = self._held(prev)
-                t_c, force, commands = held
-            inp = SupervisorInputs(t=k * s.h, bends=self.fbg.get(s.fbg_tick(k)),
-                                   w=self.fluoro.get(s.fluoro_tick(k)), t_c=t_c,
-                                   force_estimate=force, commands=commands)
-            self.last_inputs = inp
-            self.core.stale(k * s.h, k * s.h)        # sim time: the newest sample's stamp
-            state = self.core.update(inp)
-            if self.silent and not state.broken:
-                state = self.core.force_break(k * s.h, self.watchdog_reason)
-        else:
-            state = self.core.state
-        return self._verdict(ns, state, k // self.P)
-
-    def _held(self, prev: int):
-        """Inputs of tick k - P, or the newest known ones for a lost node's topics."""
-        def get(store, default):
-            v = store.get(prev)
-            return v if v is not None else (store.latest() if store.latest() is not None
-                                            else default)
-        t_c = get(self.growth, self.t_c0)
-        force = get(self.force, 0.0) if self.sched.sensors_at(prev) else 0.0
-        commands = tuple(get(self.torque, ())) + (get(self.wdot, 0.0), get(self.injection, 0.0))
-        return t_c, force, commands
+            inputs = {FBG: self.fbg.get(s.fbg_tick(k)), FLUORO: self.fluoro.get(s.fluoro_tick(k))}
+        if prev is not None:
+            # the outputs of tick k - P, or a lost node's newest ones
+            for topic in (GROWTH, TORQUE, WDOT, INJECTION, FORCE_ESTIMATE):
+                store = self.inputs[topic][1]
+                value = store.get(prev)
+                inputs[topic] = value if value is not None else store.latest()
+        return self._encoded(ns, self.step.step(k, inputs))
 
     def compute_realtime(self, ns: int) -> list:
         bends, w = self.fbg.latest(), self.fluoro.latest()
         if bends is None or w is None:
             return []
-        def latest(store, default):
-            value = store.latest()
-            return default if value is None else value
         # t: when the bends were measured (the sample's stamp), not when this runs: the
         # storage watch differentiates the bends over it, and arrivals are irregular
-        inp = SupervisorInputs(t=self.fbg.latest_tick * self.sched.h, bends=bends, w=w,
-                               t_c=latest(self.growth, self.t_c0),
-                               force_estimate=latest(self.force, 0.0),
-                               commands=tuple(latest(self.torque, ())) + (
-                                   latest(self.wdot, 0.0), latest(self.injection, 0.0)))
-        self.last_inputs = inp
+        inp = self.step.inputs_at(self.fbg.latest_tick * self.sched.h, {
+            topic: store.latest() for topic, (_, store) in self.inputs.items()})
+        self.step.last_inputs = inp
         self.count = getattr(self, 'count', 0) + 1
-        return self._verdict(ns, self.core.update(inp), self.count)
+        return self._verdict(ns, self.core.update(inp), self.count * self.P)
 
-    def _verdict(self, ns: int, state, n: int) -> list:
+    def _verdict(self, ns: int, state, k: int) -> list:
+        return self._encoded(ns, self.step.verdict(k, state))
+
+    def _encoded(self, ns: int, outputs: dict) -> list:
         self._verdict_wall = time.monotonic()
-        out = [(self.pub_status, wire.diagnostics(
-            ns, [wire.supervisor_status(state.broken, state.reason)]))]
-        if state.broken and not self.announced:
-            self.announced = True
-            out.append((self.pub_break, wire.safety_break(True)))
+        if BREAK in outputs:
+            state = self.core.state
             self.get_logger().error(f'BREAK at t = {state.time:.3f} s: {state.reason}')
-        if n % self.diag_every == 0 or (state.broken and len(out) > 1):
-            out.append((self.pub_diag, wire.diagnostics(
-                ns, [wire.supervisor_status(state.broken, state.reason)])))
-        return out
+        pubs = {STATUS: self.pub_status, BREAK: self.pub_break, DIAGNOSTICS: self.pub_diag}
+        return [(pubs[topic], encode(topic, ns, payload)) for topic, payload in outputs.items()]
 
     def _on_reset(self, request, response):
-        if not self.core.state.broken:
-            response.success, response.message = True, 'no break to clear'
-        elif self.last_inputs is None:
-            response.success, response.message = False, 'break kept: no sensor data yet'
-        else:
-            ok, text = self.core.reset(self.last_inputs, time.monotonic() if self.realtime
-                                       else self.last_inputs.t)
-            response.success, response.message = ok, text
-            if ok:
-                self.announced = False
-                self.pub_break.publish(wire.safety_break(False))
+        was = self.core.state.broken
+        ok, text = self.step.reset(time.monotonic() if self.realtime
+                                   else getattr(self.step.last_inputs, 't', 0.0))
+        response.success, response.message = ok, text
+        if ok and was:
+            self.pub_break.publish(wire.safety_break(False))
         return response
 
 

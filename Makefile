@@ -61,3 +61,13 @@ colcon: venv
 
 clean:
 	rm -rf build install log runs
+
+# Soak (issue 12): SOAK_LOCKSTEP short R3-A lockstep and SOAK_REALTIME R4-A realtime runs (every
+# other one with 1 mrad FBG noise), a bystander joining and leaving during each ->
+# runs/soak/results.json; fails on any unexpected break. Not part of `make test`.
+SOAK_LOCKSTEP ?= 100
+SOAK_REALTIME ?= 5
+.PHONY: soak
+soak: venv
+	$(PY) bench/soak.py --lockstep-runs $(SOAK_LOCKSTEP) --realtime-runs $(SOAK_REALTIME) \
+	  --out runs/soak

@@ -8,8 +8,9 @@ Runs launch_scripts/bringup.py (recorded, no figures) N times on a short R3-A in
 and M times on R4-A in realtime; every other run of each kind adds 1 mrad FBG noise
 (plant_simulator sensors.fbg_noise, sensors.seed 7). During each run a bystander
 (coil_deploy.ros.bystander) joins the run's domain, subscribes every design.md topic and
-/rosout, and leaves; its QoS mode cycles topic / best_available / default. These scenarios
-are nominal, so any outcome but 'completed' (a break, a failure, a timeout) is an
+/rosout, and leaves; its QoS mode cycles topic / echo / default / best_available
+(coil_deploy/ros/bystander.py). These scenarios are nominal, so any outcome but
+'completed' (a break, even one after the procedure's end, a failure, a timeout) is an
 unexpected break. Writes OUT/results.json (every run: outcome, break reason, wall time,
 when the bystander joined and left in run time) and prints a table; OUT/runs/<run>/ keeps
 each run's logs, summary.json and bystander.json (the bag only for unexpected breaks, or
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / 'launch_scripts' / 'bringup.py'
 R3A = ROOT / 'config' / 'r3a_force_regulation.yaml'
 R4A = ROOT / 'config' / 'r4a_deployment.yaml'
-QOS_CYCLE = ('topic', 'best_available', 'default')
+QOS_CYCLE = ('topic', 'echo', 'default', 'best_available')
 TIMING_TOPIC = '/fbg/joint_states'     # volatile in every QoS mode: no history replayed
 # First guesses of start-up (bringup launch -> plant started) and real-time factor,
 # measured here (2 cores): replaced by the previous runs' measurements
@@ -68,6 +69,9 @@ def parse_args(argv=None):
                     help='wall s a run may take before it is stopped (default: 20 x its '
                          'simulated time + 90)')
     ap.add_argument('--keep-bags', action='store_true', help='keep every run\'s bag')
+    ap.add_argument('--no-bystander', action='store_true',
+                    help='the same runs without a bystander: the baseline that tells '
+                         'what the bystander adds')
     ap.add_argument('--jitter-seed', type=int, default=0,
                     help='seed of the bystander\'s join-time jitter (default 0)')
     args = ap.parse_args(argv)
@@ -227,6 +231,9 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
     with open(rdir / 'bringup.out', 'w') as o, open(rdir / 'bringup.err', 'w') as e:
         proc = subprocess.Popen(argv, stdout=o, stderr=e, env=env, cwd=ROOT,
                                 start_new_session=True)
+    if getattr(run_one, 'no_bystander', False):
+        bys_argv = [sys.executable, '-c', 'pass']          # a stand-in that joins nothing
+        record['bystander_qos'] = None
     with open(rdir / 'bystander.json', 'w') as o, open(rdir / 'bystander.err', 'w') as e:
         bys = subprocess.Popen(bys_argv, stdout=o, stderr=e, env=env, cwd=ROOT,
                                start_new_session=True)
@@ -256,7 +263,12 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
     record['run_wall_s'] = summary.get('wall_time_s')
     record['real_time_factor'] = summary.get('real_time_factor')
     record['lost_nodes'] = summary.get('lost_nodes')
-    record['unexpected'] = not (proc.returncode == 0 and record['outcome'] == 'completed')
+    # nominal scenarios: a break even after the procedure's end (the supervisor still
+    # watching while the plant stops) is one the procedure did not call for
+    record['unexpected'] = not (proc.returncode == 0 and record['outcome'] == 'completed'
+                                and not brk)
+    if brk and record['outcome'] == 'completed':
+        record['reason'] = f"{brk.get('reason')} (after the end: outcome completed)"
     record['load_average_1min'] = [record.pop('load_before'), round(os.getloadavg()[0], 2)]
     # the bystander: what it received, and where in the run it was there
     try:
@@ -315,7 +327,7 @@ def main(argv=None) -> int:
     if not out.is_absolute():
         out = ROOT / out
     out.mkdir(parents=True, exist_ok=True)
-    run_one.keep_bags = args.keep_bags
+    run_one.keep_bags, run_one.no_bystander = args.keep_bags, args.no_bystander
     runs = plan(args, make_layers(out, args))
     timing, rng = Timing(), random.Random(args.jitter_seed)
     records, t0, skipped = [], time.monotonic(), 0
@@ -331,7 +343,9 @@ def main(argv=None) -> int:
               f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']}: "
               f"{r['bystander_messages']} msgs, samples t = {r['bystander_first_sample_s']}"
               f"..{r['bystander_last_sample_s']} s"
-              + (f"; UNEXPECTED: {r['reason']}" if r['unexpected'] else ''), flush=True)
+              + (f"; UNEXPECTED: {r['reason']}" if r['unexpected'] else '')
+              + (f" [{r['first_error_after_join_s']:+.3f} s from the join]"
+                 if r.get('first_error_after_join_s') is not None else ''), flush=True)
         (out / 'results.json').write_text(json.dumps(results(args, records, skipped, t0),
                                                      indent=2) + '\n')
     res = results(args, records, skipped, t0)
@@ -348,7 +362,7 @@ def results(args, records, skipped, t0) -> dict:
     unexpected = [r for r in records if r['unexpected']]
     return {'config': {k: getattr(args, k) for k in (
                 'lockstep_runs', 'realtime_runs', 'duration', 'realtime_duration', 'noise',
-                'seed', 'max_wall', 'jitter_seed')},
+                'seed', 'max_wall', 'jitter_seed', 'no_bystander')},
             'runs': len(records), 'not_started': skipped,
             'completed': sum(not r['unexpected'] for r in records),
             'unexpected_breaks': len(unexpected),

@@ -1,29 +1,33 @@
 """bystander: a node that joins the domain mid-run, listens, and leaves.
 
     python -m coil_deploy.ros.bystander --topics /fbg/joint_states /diagnostics \\
-        [--qos topic|default|best_available|sensor_data] [--join-after S] [--stay S] \\
-        [--repeat K --pause S] [--poll-graph HZ] [--raw] [--name NAME]
+        [--qos topic|echo|default|best_available|sensor_data] [--join-after S] [--stay S] \\
+        [--repeat K --pause S [--until-idle]] [--poll-graph HZ] [--raw] [--name NAME]
 
 What `ros2 topic echo`, rqt or a Foxglove bridge do to a running graph: a new DDS
 participant appears (participant and endpoint discovery with every process of the graph),
 subscribes, takes messages (deserialised, as those tools do, unless --raw), and leaves.
 It sleeps ``--join-after`` s before rclpy.init, so the participant is created then, not at
-process start; it stays ``--stay`` s, then destroys its node and shuts its context down
-(the participant's removal is discovery traffic too). ``--repeat K`` joins and leaves K
-times, each time as a new participant, ``--pause`` s apart.
+process start; it listens ``--stay`` s once subscribed, then destroys its node and shuts its
+context down (the participant's removal is discovery traffic too). ``--repeat K`` joins and
+leaves K times, each time as a new participant, ``--pause`` s apart (``--until-idle``: until
+a join finds no publisher of its topics after earlier ones did: the graph has gone).
 
 A topic may carry its own QoS as ``/topic:mode``; modes: ``topic`` its role's profile in
 contract/topics.py (reliable; transient local for node outputs: the writer re-sends its
 history to the newcomer; no liveliness lease requested, so it matches lockstep and
-realtime writers), ``default`` rclpy's default (reliable, volatile, keep last 10),
-``best_available`` what Jazzy's ``ros2 topic echo`` uses (matches the publisher),
-``sensor_data`` best effort. ``all`` subscribes every topic of design.md.
+realtime writers), ``echo`` what ``ros2 topic echo`` does (sensor_data, made reliable /
+transient local when every publisher discovered within 2 s is), ``default`` rclpy's default
+(reliable, volatile, keep last 10), ``best_available`` rclpy's qos_profile_best_available
+(resolved when the subscription is made: in a participant that has just joined, before it
+has discovered the writers; the writers then refuse it, incompatible LIVELINESS, and each
+logs a warning), ``sensor_data`` best effort. ``all`` subscribes every topic of design.md.
 
 Prints one JSON line on stdout: per topic the messages received, the first and last stamp
 (s; sim time in lockstep) and arrival (time.monotonic, comparable between processes of this
-machine), and when each join and leave happened (monotonic and time.time, which the ROS
-log stamps use). Exit 0; 2 for a bad option or a topic
-whose type is neither in design.md nor seen on the graph within --stay.
+machine); per join, when it joined, subscribed and left (monotonic, and time.time as the
+ROS log stamps), what it received and the stamps it saw. Exit 0; 2 for a bad option or a
+topic whose type is neither in design.md nor seen on the graph within max(--stay, 5 s).
 The domain is the environment's ROS_DOMAIN_ID: the same as the graph it watches.
 """
 
@@ -40,7 +44,8 @@ _T0 = time.monotonic()      # --join-after counts from here (the imports below t
 from coil_deploy.contract.exit_codes import EXIT_COMPLETED, EXIT_INVALID  # noqa: E402
 from coil_deploy.contract.topics import BY_NAME, TOPICS  # noqa: E402
 
-QOS_MODES = ('topic', 'default', 'best_available', 'sensor_data')
+QOS_MODES = ('topic', 'echo', 'default', 'best_available', 'sensor_data')
+ECHO_DISCOVERY_S = 2.0       # how long 'echo' waits for a topic's publishers to be discovered
 
 
 def parse_topics(items, default_mode: str) -> list[tuple[str, str]]:
@@ -67,9 +72,11 @@ def parse_topics(items, default_mode: str) -> list[tuple[str, str]]:
     return list(out.items())
 
 
-def profile_for(topic: str, mode: str):
-    """The rclpy QoS profile of a QoS mode for ``topic`` (module docstring)."""
-    from rclpy.qos import QoSProfile, qos_profile_best_available, qos_profile_sensor_data
+def profile_for(topic: str, mode: str, publishers=()):
+    """The rclpy QoS profile of a QoS mode for ``topic`` (module docstring); ``publishers``:
+    the topic's discovered publishers (rclpy TopicEndpointInfo), for 'echo'."""
+    from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_best_available, qos_profile_sensor_data)
     if mode == 'topic':
         from coil_deploy.ros.common import qos
         role = BY_NAME[topic].role if topic in BY_NAME else 'status'
@@ -78,7 +85,28 @@ def profile_for(topic: str, mode: str):
         return QoSProfile(depth=10)
     if mode == 'best_available':
         return qos_profile_best_available
-    return qos_profile_sensor_data
+    profile = QoSProfile(history=qos_profile_sensor_data.history,
+                         depth=qos_profile_sensor_data.depth,
+                         reliability=qos_profile_sensor_data.reliability,
+                         durability=qos_profile_sensor_data.durability)
+    if mode == 'echo' and publishers:
+        # ros2topic's choose_qos: reliable / transient local when every publisher is
+        pubs = [p.qos_profile for p in publishers]
+        if all(q.reliability == ReliabilityPolicy.RELIABLE for q in pubs):
+            profile.reliability = ReliabilityPolicy.RELIABLE
+        if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in pubs):
+            profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return profile
+
+
+def _publishers(node, topic: str, executor, wait: float):
+    """The topic's publishers as discovered within ``wait`` s ('echo' mode)."""
+    deadline = time.monotonic() + wait
+    while True:
+        found = node.get_publishers_info_by_topic(topic)
+        if found or time.monotonic() >= deadline:
+            return found
+        executor.spin_once(timeout_sec=0.05)
 
 
 def _stamp_s(msg) -> float | None:
@@ -131,12 +159,13 @@ def _resolve_type(node, topic: str, executor, deadline: float) -> str | None:
 
 def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
           tallies: dict[str, Tally]) -> dict:
-    """One join: a new context (a new DDS participant), a node, its subscriptions; spin
-    for ``stay`` s; leave cleanly. Returns the join's record."""
+    """One join: a new context (a new DDS participant), a node, its subscriptions; listen
+    for ``stay`` s; leave cleanly. Returns the join's record, with what it received."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from coil_deploy.ros.common import message_class
     record = {'joined': time.monotonic(), 'joined_wall': time.time()}
+    mine = {t: Tally() for t, _ in topics}         # this visit's share of ``tallies``
     context = rclpy.Context()
     rclpy.init(context=context)
     node = executor = None
@@ -145,18 +174,24 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
         # rclpy's default executor: what ros2 topic echo and rqt spin
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        end = record['joined'] + stay
         unresolved = []
         for topic, mode in topics:
             type_name = BY_NAME[topic].type if topic in BY_NAME else \
-                _resolve_type(node, topic, executor, end)
+                _resolve_type(node, topic, executor, record['joined'] + max(stay, 5.0))
             if type_name is None:
                 unresolved.append(topic)
                 continue
-            node.create_subscription(message_class(type_name), topic, tallies[topic],
-                                     profile_for(topic, mode), raw=raw)
+
+            def take(msg, _all=tallies[topic], _mine=mine[topic]):
+                _all(msg)
+                _mine(msg)
+            pubs = _publishers(node, topic, executor, ECHO_DISCOVERY_S) if mode == 'echo' \
+                else ()
+            node.create_subscription(message_class(type_name), topic, take,
+                                     profile_for(topic, mode, pubs), raw=raw)
         record['subscribed'] = time.monotonic()
         record['subscribed_wall'] = time.time()
+        end = record['subscribed'] + stay
         next_poll = time.monotonic()
         while time.monotonic() < end and rclpy.ok(context=context):
             if poll_graph > 0 and time.monotonic() >= next_poll:
@@ -164,6 +199,9 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
                 node.get_node_names_and_namespaces()
                 next_poll += 1.0 / poll_graph
             executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        # publishers discovered per topic: a topic that said nothing meanwhile (diagnostics
+        # come at start and end) was still seen
+        record['publishers'] = {t: node.count_publishers(t) for t, _ in topics}
         record['unresolved'] = unresolved
     finally:
         # Leave: destroy the node (its endpoints are unmatched at once), shut the context
@@ -178,6 +216,9 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
         faulthandler.cancel_dump_traceback_later()
         record['left'] = time.monotonic()
         record['left_wall'] = time.time()
+    record['counts'] = {t: tl.count for t, tl in mine.items()}
+    record['stamps'] = {t: [tl.first_stamp, tl.last_stamp] for t, tl in mine.items()
+                        if tl.count and tl.first_stamp is not None}
     return record
 
 
@@ -190,8 +231,12 @@ def parse_args(argv=None):
                     help='QoS mode of topics without their own (default: topic)')
     ap.add_argument('--join-after', type=float, default=0.0,
                     help='s to wait before joining the domain (default 0)')
-    ap.add_argument('--stay', type=float, default=2.0, help='s to stay per join (default 2)')
+    ap.add_argument('--stay', type=float, default=2.0,
+                    help='s to listen per join, once subscribed (default 2)')
     ap.add_argument('--repeat', type=int, default=1, help='joins, each a new participant')
+    ap.add_argument('--until-idle', action='store_true',
+                    help='stop repeating after a join that found no publisher of its topics '
+                         'once an earlier one found some (the graph has gone)')
     ap.add_argument('--pause', type=float, default=0.5, help='s between joins (default 0.5)')
     ap.add_argument('--poll-graph', type=float, default=0.0,
                     help='query the ROS graph this often, Hz (rqt_graph does); 0: never')
@@ -229,6 +274,9 @@ def main(argv=None) -> int:
         if i:
             time.sleep(args.pause)
         visits.append(visit(topics, args.stay, args.raw, args.poll_graph, name, tallies))
+        seen = [any(v.get('publishers', {}).values()) for v in visits]
+        if args.until_idle and not seen[-1] and any(seen):
+            break
     unresolved = sorted({t for v in visits for t in v.pop('unresolved', [])})
     print(json.dumps({'bystander': name, 'pid': os.getpid(),
                       'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),

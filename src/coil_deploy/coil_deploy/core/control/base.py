@@ -14,6 +14,7 @@ from typing import Any, Mapping
 from coil_deploy.core.control.constraints import (FeasibleRegion, base_velocity, beta_star,
                                           delta_w_bisection, delta_w_brentq)
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.model.kinematics import exact_key
 
 
 class BaseCommand(NamedTuple):
@@ -30,11 +31,19 @@ class BaseController:
         self.beta, self.epsilon = beta, epsilon
         self.start_time, self.enabled = start_time, enabled
         self.method, self.tolerance = method, tolerance
+        self._last: tuple = (None, None)     # (key, Delta_w) of the last call: it repeats
+                                             # while the target and the base stand still
 
     def delta_w(self, x: float, y: float, w: float):
+        key = exact_key(x, y, w)
+        if key == self._last[0]:
+            return self._last[1]
         if self.method == 'brentq':
-            return delta_w_brentq(self.region, x, y, w)
-        return delta_w_bisection(self.region, x, y, w, self.tolerance)
+            dw = delta_w_brentq(self.region, x, y, w)
+        else:
+            dw = delta_w_bisection(self.region, x, y, w, self.tolerance)
+        self._last = (key, dw)
+        return dw
 
     def update(self, t: float, w: float, target: tuple[float, float] | None,
                broken: bool) -> BaseCommand:

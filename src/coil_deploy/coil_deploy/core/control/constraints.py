@@ -14,9 +14,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import shapely
 from numpy.polynomial import Polynomial
 from scipy.optimize import brentq
-from shapely import affinity
 from shapely.geometry import LineString, Point, Polygon
 from shapely.validation import explain_validity
 
@@ -24,6 +24,9 @@ from coil_deploy.core.model.kinematics import inverse_kinematics
 from coil_deploy.core.model.catheter import Model
 from coil_deploy.core.errors import ScenarioError
 from coil_deploy.core.model.wall import wall_polygon
+
+
+POINTS_CACHE = 256      # C_join vertex lists kept by FeasibleRegion.points_at
 
 
 def wall_region(model: Model) -> Polygon:
@@ -71,15 +74,34 @@ class FeasibleRegion:
         self._coef = tuple(float(c) for c in self.centre.convert().coef[::-1])  # Horner
         self._wall_edges = _edges(model.wall)
         self.c0 = (math.cos(model.q0), math.sin(model.q0))
+        # affinity.translate computes x' = 1 x + 0 y + x_off, y' = 0 x + 1 y + y_off; the
+        # part without the offset does not depend on w (same operations, same order)
+        xy = shapely.get_coordinates(self.cat0)
+        self._cat0_x = 1.0 * xy[:, 0] + 0.0 * xy[:, 1]
+        self._cat0_y = 0.0 * xy[:, 0] + 1.0 * xy[:, 1]
+        self._points: dict[tuple[float, float], list[tuple[float, float]]] = {}
 
     def at(self, w: float) -> Polygon:
         """C_join(w): C_cat moved by w along q0, intersected with C_wall (Eq. 4-9, errata 16)."""
-        cat = affinity.translate(self.cat0, w * self.c0[0], w * self.c0[1])
+        xoff, yoff = w * self.c0[0], w * self.c0[1]
+        if self.cat0.is_empty:
+            cat = self.cat0
+        else:       # = affinity.translate(self.cat0, xoff, yoff), without its set-up
+            cat = shapely.transform(self.cat0, lambda _: np.stack(
+                [self._cat0_x + xoff, self._cat0_y + yoff]).T)
         return cat.intersection(self.wall)
 
     def points_at(self, w: float) -> list[tuple[float, float]]:
-        """The vertices of C_join(w) (what /constraints/feasible_region carries)."""
-        return polygon_points(self.at(w))
+        """The vertices of C_join(w) (what /constraints/feasible_region carries); kept for
+        the w of recent calls (w repeats while the base stands still)."""
+        key = (w, math.copysign(1.0, w))
+        points = self._points.get(key)
+        if points is None:
+            points = polygon_points(self.at(w))
+            if len(self._points) >= POINTS_CACHE:
+                del self._points[next(iter(self._points))]      # the oldest
+            self._points[key] = points
+        return list(points)
 
     def centre_y(self, x: float, w: float) -> float:
         """C(x, w) = P(x - w_x) + w_y with (w_x, w_y) = w (cos q0, sin q0) (Eq. 4-10)."""
@@ -111,7 +133,7 @@ def polygon_points(poly) -> list[tuple[float, float]]:
         return []
     if poly.geom_type != 'Polygon':
         poly = max(poly.geoms, key=lambda g: g.area)
-    return [(float(x), float(y)) for x, y in list(poly.exterior.coords)[:-1]]
+    return [(x, y) for x, y in shapely.get_coordinates(poly.exterior)[:-1].tolist()]
 
 
 def fit_centre_line(region: Polygon, cuts: int = 200) -> Polynomial:

@@ -14,7 +14,7 @@ import math
 from typing import NamedTuple
 
 from coil_deploy.core.model.dynamics import gravity_torque, gravity_hessian
-from coil_deploy.core.model.kinematics import IKResult, inverse_kinematics
+from coil_deploy.core.model.kinematics import IKResult, exact_key, inverse_kinematics
 from coil_deploy.core.model.catheter import Model
 
 
@@ -36,8 +36,8 @@ def compression(model: Model, q1: float, q2: float, t_c: float, w: float) -> tup
     """DeltaL(q) = rho(q) - (t_c + Delta_l0 + delta_max) and the unit vector u (errata 11)."""
     l = model.l
     lw = l + w
-    tx = model.x0 + lw * math.cos(model.q0) + l * (math.cos(q1) + math.cos(q2))
-    ty = model.y0 + lw * math.sin(model.q0) + l * (math.sin(q1) + math.sin(q2))
+    tx = model.x0 + lw * model.cos_q0 + l * (math.cos(q1) + math.cos(q2))
+    ty = model.y0 + lw * model.sin_q0 + l * (math.sin(q1) + math.sin(q2))
     rx, ry = model.xe - tx, model.ye - ty
     rho = math.hypot(rx, ry)
     return rho - (t_c + model.dl0 + model.delta_max), rx / rho, ry / rho
@@ -61,6 +61,10 @@ class JointController:
         self.model = model
         self.f_star = f_star
         self.frozen: tuple[tuple[float, float], tuple[float, float]] | None = None
+        # x*, its IK and Q_free depend on (t_c, w) only: kept while they repeat (a base
+        # standing still, no growth)
+        self._free_key: tuple | None = None
+        self._free: tuple = ()
 
     def update(self, q1: float, q2: float, w: float, t_c: float, broken: bool) -> JointCommand:
         """Torques for measured absolute angles (q1, q2), base displacement w and t_c."""
@@ -68,16 +72,19 @@ class JointController:
         ik = None
         if broken and self.frozen is not None:
             target, (qs1, qs2) = self.frozen
+            tau1, tau2 = self._q_free(qs1, qs2)
         else:
-            target = target_tip(m, self.f_star, t_c, w)
-            ik = inverse_kinematics(m, target[0], target[1], w)
+            key = exact_key(t_c, w)
+            if key == self._free_key:
+                target, ik, tau1, tau2 = self._free
+            else:
+                target = target_tip(m, self.f_star, t_c, w)
+                ik = inverse_kinematics(m, target[0], target[1], w)
+                tau1, tau2 = self._q_free(ik.q1, ik.q2)
+                self._free_key, self._free = key, (target, ik, tau1, tau2)
             qs1, qs2 = ik.q1, ik.q2
             if broken:
                 self.frozen = (target, (qs1, qs2))
-        # Q_free = K q* + beta(q0) + g(q*) (Eq. 3-15, errata 1)
-        g1, g2 = gravity_torque(m, qs1, qs2)
-        tau1 = m.k * (2.0 * qs1 - qs2 - m.q0) + g1
-        tau2 = m.k * (qs2 - qs1) + g2
         # Q_F = -J(q)^T f, f = k_s DeltaL(q) u, zero without compression (errata 11)
         dL, ux, uy = compression(m, q1, q2, t_c, w)
         fe = m.k_s * dL if dL < 0.0 else 0.0
@@ -86,6 +93,12 @@ class JointController:
         tau2 -= fe * l * (-math.sin(q2) * ux + math.cos(q2) * uy)
         return JointCommand(tau=(tau1, tau2), target=target, q_star=(qs1, qs2),
                             force_estimate=fe, force_direction=(ux, uy), ik=ik)
+
+    def _q_free(self, qs1: float, qs2: float) -> tuple[float, float]:
+        """Q_free = K q* + beta(q0) + g(q*) (Eq. 3-15, errata 1)."""
+        m = self.model
+        g1, g2 = gravity_torque(m, qs1, qs2)
+        return m.k * (2.0 * qs1 - qs2 - m.q0) + g1, m.k * (qs2 - qs1) + g2
 
 
 def stiffness_check(model: Model, q1: float, q2: float) -> tuple[float, float]:

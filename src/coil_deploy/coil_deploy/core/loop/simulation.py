@@ -25,10 +25,10 @@ from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule, growth_f
 from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.model.catheter import Model, model_from_values
 from coil_deploy.core.loop.schedule import Schedule
-from coil_deploy.core.loop.steps import (BREAK, BaseStep, FBG, FLUORO, GROWTH, GrowthStep, INJECTION,
-                                         JointStep, OperatorStep, SupervisorStep, REGION_PERIOD_S, STATUS,
+from coil_deploy.core.loop.steps import (BREAK, CONTACT_FORCE, TIP_POSITION, PlantStep, BaseStep, FBG, FLUORO, GROWTH, GrowthStep, INJECTION,
+                                         JointStep, OperatorStep, SupervisorStep, STATUS,
                                          TIP_TARGET, DIAGNOSTICS,
-                                         FORCE_ESTIMATE, JOINT_TARGETS, MARKERS, TORQUE, WDOT,
+                                         FORCE_ESTIMATE, JOINT_TARGETS, TORQUE, WDOT,
                                          DELTA_W)
 from coil_deploy.core.growth.source import max_growth_rate
 from coil_deploy.core.params.table import Scenario, scenario_for_node
@@ -117,6 +117,8 @@ class NodeSet:
         self.joint_step = JointStep(sched['joint_controller'], self.models['joint_controller'],
                                     self.joint, jv['growth.initial_helix_length'])
         self.base_step = BaseStep(sched['base_controller'], self.region_base, self.base)
+        self.plant_step = PlantStep(sched['plant_simulator'], self.plant, self.region_base,
+                                    self.duration_ticks, self.post_break_ticks)
         self.supervisor_step = SupervisorStep(sched['safety_supervisor'], self.supervisor,
                                               sv['growth.initial_helix_length'])
 
@@ -132,106 +134,88 @@ def run(scenario: Scenario, sink: Sink | None = None,
     base controller (each node's own view; None: constant growth)."""
     nodes = NodeSet(scenario, growth_profile, plant_profile, base_profile)
     plant, sup, sup_step = nodes.plant, nodes.supervisor, nodes.supervisor_step
+    plant_step = nodes.plant_step
     steps = (nodes.operator_step, nodes.growth_step, nodes.joint_step, nodes.base_step)
     P, h = nodes.period, nodes.h
     emit = sink.emit if sink is not None else None
     trace = Trace()
-    region_every = max(1, int(round(REGION_PERIOD_S / (P * h)))) * P
 
     sensors: dict[str, dict[int, Any]] = {FBG: {}, FLUORO: {}}     # stamp tick -> values
-    last_fbg = last_fluoro = None
+    last: dict[str, Any] = {FBG: None, FLUORO: None}
+    f_e, tip = 0.0, (math.nan, math.nan)
     # The previous control tick's outputs of every node (what a node reads at tick k)
     published: dict[str, Any] = {}
     prev_broken = False
-    end_tick = nodes.duration_ticks
-    break_tick = None
     t0 = time.perf_counter()
     if emit:
         emit(BREAK, 0, False)
-    k = 0
+    published_now = plant_step.publish()            # tick 0
     while True:
-        sensed = plant.sense()
-        # The supervisor checks every sample on arrival (its node does the same); a break
-        # decided here is stamped with the next control tick, whose verdict carries it.
-        t_next = -(-k // P) * P * h
-        if 'fbg' in sensed:
-            last_fbg = sensed['fbg']
-            sensors[FBG][last_fbg.tick] = last_fbg.values
-            sup_step.sample(FBG, last_fbg.tick * h, last_fbg.values, t_next)
+        # What the plant published since the last control tick: the supervisor checks
+        # every sample on arrival (its node does the same); a break decided then is
+        # stamped with the next control tick, whose verdict carries it.
+        for k_pub, topic, stamp, payload in published_now:
+            if topic in sensors:
+                sensors[topic][stamp] = payload
+                last[topic] = payload
+                sup_step.sample(topic, stamp * h, payload, -(-k_pub // P) * P * h)
+            elif topic == CONTACT_FORCE:
+                f_e = payload[0]
+            elif topic == TIP_POSITION:
+                tip = payload
             if emit:
-                emit(FBG, last_fbg.tick, last_fbg.values)
-        if 'fluoro' in sensed:
-            last_fluoro = sensed['fluoro']
-            sensors[FLUORO][last_fluoro.tick] = last_fluoro.values
-            sup_step.sample(FLUORO, last_fluoro.tick * h, last_fluoro.values, t_next)
+                emit(topic, stamp, payload)
+        k = plant.tick
+        t = k * h
+        # Every control node computes tick k from the inputs it requires (steps.py)
+        outputs: dict[str, Any] = {}
+        for step in steps:
+            out = step.step(k, {topic: _reading(topic, tick, sensors, published,
+                                                prev_broken)
+                                for topic, tick in step.requirements(k)})
             if emit:
-                emit(FLUORO, last_fluoro.tick, last_fluoro.values)
-        if k % P == 0:
-            t = k * h
-            truth = plant.truth()
-            if emit:
-                emit('/clock', k, None)
-                emit('/plant/contact_force', k, (truth['F_e'], *truth['u']))
-                emit('/plant/tip_position', k, truth['tip'])
-            # Every control node computes tick k from the inputs it requires (steps.py)
-            outputs: dict[str, Any] = {}
-            for step in steps:
-                out = step.step(k, {topic: _reading(topic, tick, sensors, published,
+                for topic, payload in out.items():
+                    # node diagnostics are graph-only (the in-process bag carries the
+                    # supervisor's, as it always has)
+                    if topic != DIAGNOSTICS:
+                        emit(topic, k, payload)
+            outputs.update((topic, payload) for topic, payload in out.items()
+                           if topic != DIAGNOSTICS)
+        # The supervisor on the sensors of k and the node outputs of k - P
+        verdict = sup_step.step(k, {topic: _reading(topic, tick, sensors, published,
                                                     prev_broken)
-                                    for topic, tick in step.requirements(k)})
-                if emit:
-                    for topic, payload in out.items():
-                        # node diagnostics are graph-only (the in-process bag carries the
-                        # supervisor's, as it always has)
-                        if topic != DIAGNOSTICS:
-                            emit(topic, k, payload)
-                outputs.update((topic, payload) for topic, payload in out.items()
-                               if topic != DIAGNOSTICS)
-            # The supervisor on the sensors of k and the node outputs of k - P
-            verdict = sup_step.step(k, {topic: _reading(topic, tick, sensors, published,
-                                                        prev_broken)
-                                        for topic, tick in sup_step.requirements(k)})
-            broken_now = verdict[STATUS][0]
-            bends = last_fbg.values if last_fbg else None
-            if emit:
-                for topic, payload in verdict.items():
-                    emit(topic, k, payload)
-                if k % region_every == 0:
-                    emit(MARKERS, k, ('scene', {'plant': plant, 'region': nodes.region_base,
-                                                'w': plant.w}))
-            # Trace for the summary
-            commanded = FORCE_ESTIMATE in outputs        # the joint controller had sensors
-            trace.t.append(t)
-            trace.f_e.append(truth['F_e'])
-            trace.f_est.append(outputs[FORCE_ESTIMATE][0] if commanded else 0.0)
-            trace.w.append(plant.w)
-            trace.wdot.append(outputs[WDOT])
-            trace.delta_w.append(outputs.get(DELTA_W, math.nan))
-            trace.tip.append(truth['tip'])
-            trace.target.append(outputs.get(TIP_TARGET, (math.nan, math.nan)))
-            trace.bends.append(bends if bends else (math.nan, math.nan))
-            trace.bend_targets.append(outputs.get(JOINT_TARGETS, (math.nan, math.nan)))
-            trace.t_c.append(plant.growth.state.t_c)
-            # Plant applies the commands of tick k and the status of tick k
-            plant.command(tau=outputs[TORQUE], wdot=outputs[WDOT],
-                          injection=outputs[INJECTION])
-            if broken_now and not plant.stopped:
-                plant.stop()
-                break_tick = k
-                end_tick = min(end_tick, k + nodes.post_break_ticks)
-            published, prev_broken = outputs, broken_now
-            if progress and k % (50 * P) == 0:
-                progress(k / max(1, end_tick))
-            if k >= end_tick:
-                break
-        n = plant.next_event(P)
-        plant.advance(n)
-        k += n
-        if not plant.finite():
-            raise FloatingPointError(f'plant state became non-finite at t = {k * h:.4f} s')
+                                    for topic, tick in sup_step.requirements(k)})
+        broken_now = verdict[STATUS][0]
+        bends = last[FBG]
+        if emit:
+            for topic, payload in verdict.items():
+                emit(topic, k, payload)
+        # Trace for the summary
+        commanded = FORCE_ESTIMATE in outputs        # the joint controller had sensors
+        trace.t.append(t)
+        trace.f_e.append(f_e)
+        trace.f_est.append(outputs[FORCE_ESTIMATE][0] if commanded else 0.0)
+        trace.w.append(plant.w)
+        trace.wdot.append(outputs[WDOT])
+        trace.delta_w.append(outputs.get(DELTA_W, math.nan))
+        trace.tip.append(tip)
+        trace.target.append(outputs.get(TIP_TARGET, (math.nan, math.nan)))
+        trace.bends.append(bends if bends else (math.nan, math.nan))
+        trace.bend_targets.append(outputs.get(JOINT_TARGETS, (math.nan, math.nan)))
+        trace.t_c.append(plant.growth.state.t_c)
+        # The plant applies the commands and the verdict of tick k, integrates to k + P
+        published_now = plant_step.step(k, {TORQUE: outputs[TORQUE], WDOT: outputs[WDOT],
+                                            INJECTION: outputs[INJECTION],
+                                            STATUS: broken_now})
+        published, prev_broken = outputs, broken_now
+        if progress and k % (50 * P) == 0:
+            progress(k / max(1, plant_step.end_tick))
+        if plant_step.ended:
+            break
+    k = plant.tick
     wall = time.perf_counter() - t0
     st = sup.state
-    return Outcome(completed=break_tick is None, break_time=st.time if st.broken else None,
+    return Outcome(completed=plant_step.break_tick is None, break_time=st.time if st.broken else None,
                    break_reason=st.reason, ticks=k, wall_time=wall, trace=trace)
 
 

@@ -46,12 +46,16 @@ from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule
 from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.plant.physics import Plant
 from coil_deploy.core.safety.supervisor import Supervisor, SupervisorInputs
 
 FBG = '/fbg/joint_states'
 FLUORO = '/fluoro/base_displacement'
 STATUS = '/safety/status'
 BREAK = '/safety/break'
+CLOCK = '/clock'
+CONTACT_FORCE = '/plant/contact_force'
+TIP_POSITION = '/plant/tip_position'
 GROWTH = '/coil/growth'
 INJECTION = '/coil/injection_rate_cmd'
 TORQUE = '/catheter/tendon_torque_cmd'
@@ -394,3 +398,89 @@ class SupervisorStep(Step):
         if ok:
             self.announced = False
         return ok, text
+
+
+class PlantStep:
+    """The patient and the robot (core/plant/physics.py) as the lockstep contract runs
+    them: at control tick k the plant applies the commands and the verdict stamped k (a
+    break stops injection and base motion at once, and the run ends
+    ``post_break_ticks`` later), then integrates to the next control tick, publishing each
+    sensor sample when its latency has passed and, at every control tick, the truth, the
+    markers (every 100 ms) and /clock.
+
+    ``publish()`` and ``step()`` return what was published, as
+    (publication tick, topic, stamp tick, payload): sensor samples are stamped with the
+    tick they were taken at."""
+
+    name = 'plant_simulator'
+
+    def __init__(self, schedule: Schedule, plant: Plant, region: FeasibleRegion,
+                 end_tick: int, post_break_ticks: int) -> None:
+        self.schedule, self.plant, self.region = schedule, plant, region
+        self.end_tick, self.post_break_ticks = end_tick, post_break_ticks
+        self.marker_every = every(REGION_PERIOD_S, schedule) * schedule.period
+        self.break_tick: int | None = None
+        self.ended = False                  # the run's last control tick was applied
+
+    def requirements(self, k: int) -> list[tuple[str, int]]:
+        return [(TORQUE, k), (WDOT, k), (INJECTION, k), (STATUS, k)]
+
+    def publish(self) -> list[tuple[int, str, int, Any]]:
+        """What the plant publishes at its current tick."""
+        p, k = self.plant, self.plant.tick
+        out = []
+        sensed = p.sense()
+        if 'fbg' in sensed:             # (none in an FBG dropout: the schedule skips them)
+            out.append((k, FBG, sensed['fbg'].tick, sensed['fbg'].values))
+        if 'fluoro' in sensed:
+            out.append((k, FLUORO, sensed['fluoro'].tick, sensed['fluoro'].values))
+        if k % self.schedule.period == 0:
+            truth = p.truth()
+            out += [(k, CLOCK, k, None), (k, CONTACT_FORCE, k, (truth['F_e'], *truth['u'])),
+                    (k, TIP_POSITION, k, truth['tip'])]
+            if k % self.marker_every == 0:
+                out.append((k, MARKERS, k, ('scene', {'plant': p, 'region': self.region,
+                                                      'w': p.w})))
+        return out
+
+    def stop(self, k: int) -> bool:
+        """The break (or the dead-man switch): injection and base motion stop now, the run
+        ends post_break_ticks later. Returns whether it stopped only now."""
+        if self.plant.stopped:
+            return False
+        self.plant.stop()
+        self.break_tick = k
+        self.end_tick = min(self.end_tick, k + self.post_break_ticks)
+        return True
+
+    def apply(self, k: int, inputs: Mapping[str, Any]) -> None:
+        """The commands (held where None) and the verdict of tick k."""
+        self.plant.command(tau=inputs.get(TORQUE), wdot=inputs.get(WDOT),
+                           injection=inputs.get(INJECTION))
+        if inputs.get(STATUS):
+            self.stop(k)
+
+    def finished(self) -> bool:
+        return self.plant.tick >= self.end_tick
+
+    def advance(self, n: int) -> list[tuple[int, str, int, Any]]:
+        """Integrate n ticks (RK4, Eq. 2-28) and publish what is due then."""
+        self.plant.advance(n)
+        if not self.plant.finite():
+            raise FloatingPointError('plant state became non-finite at t = '
+                                     f'{self.plant.tick * self.schedule.h:.4f} s')
+        return self.publish()
+
+    def step(self, k: int, inputs: Mapping[str, Any]) -> list[tuple[int, str, int, Any]]:
+        """Apply tick k's commands and integrate to the next control tick (nothing once
+        the run has ended)."""
+        self.apply(k, inputs)
+        out: list[tuple[int, str, int, Any]] = []
+        if self.finished():
+            self.ended = True
+            return out
+        P = self.schedule.period
+        while True:
+            out += self.advance(self.plant.next_event(P))
+            if self.plant.tick % P == 0:
+                return out

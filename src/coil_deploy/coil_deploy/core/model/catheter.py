@@ -43,6 +43,13 @@ class Model:
     q_max: float
     wall: tuple[tuple[float, float], ...]
 
+    def __post_init__(self) -> None:
+        # Constants the per-tick code reads, computed once as it computed them each time
+        # (cos q0, sin q0, m g l): the same floats, fewer calls
+        object.__setattr__(self, 'cos_q0', math.cos(self.q0))
+        object.__setattr__(self, 'sin_q0', math.sin(self.q0))
+        object.__setattr__(self, 'mgl', self.m * self.g * self.l)
+
     @property
     def inertia(self) -> float:
         """Link inertia about its centre, m l^2 / 12 (errata 8)."""

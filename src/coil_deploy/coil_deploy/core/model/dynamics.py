@@ -150,8 +150,8 @@ def convective_force(model: Model, x: Sequence[float], m_c: float, w: float) -> 
 
 def _tip(model: Model, q1: float, q2: float, w: float) -> tuple[float, float]:
     lw = model.l + w
-    return (model.x0 + lw * math.cos(model.q0) + model.l * (math.cos(q1) + math.cos(q2)),
-            model.y0 + lw * math.sin(model.q0) + model.l * (math.sin(q1) + math.sin(q2)))
+    return (model.x0 + lw * model.cos_q0 + model.l * (math.cos(q1) + math.cos(q2)),
+            model.y0 + lw * model.sin_q0 + model.l * (math.sin(q1) + math.sin(q2)))
 
 
 def contact(model: Model, x: Sequence[float], t_c: float, w: float) -> dict:
@@ -186,7 +186,7 @@ def potential(model: Model, x: Sequence[float], t_c: float, w: float) -> float:
 
 def gravity_torque(model: Model, q1: float, q2: float) -> tuple[float, float]:
     """g(q) = T_q^T F = m g l (1.5 cos q1, 0.5 cos q2) (Eq. 2-12, errata 6)."""
-    mgl = model.m * model.g * model.l
+    mgl = model.mgl
     return 1.5 * mgl * math.cos(q1), 0.5 * mgl * math.cos(q2)
 
 

@@ -14,10 +14,9 @@ from coil_deploy.core.model.catheter import Model
 
 def tip_position(model: Model, q1: float, q2: float, w: float) -> tuple[float, float]:
     """Tip t = h(q) = b + l (c0 + c1 + c2), b = (x0, y0) + w c0 (Eqs. 3-2, 4-1)."""
-    c0, s0 = math.cos(model.q0), math.sin(model.q0)
     lw = model.l + w
-    return (model.x0 + lw * c0 + model.l * (math.cos(q1) + math.cos(q2)),
-            model.y0 + lw * s0 + model.l * (math.sin(q1) + math.sin(q2)))
+    return (model.x0 + lw * model.cos_q0 + model.l * (math.cos(q1) + math.cos(q2)),
+            model.y0 + lw * model.sin_q0 + model.l * (math.sin(q1) + math.sin(q2)))
 
 
 def link_points(model: Model, q1: float, q2: float, w: float) -> list[tuple[float, float]]:
@@ -72,7 +71,7 @@ def inverse_kinematics(model: Model, x: float, y: float, w: float) -> IKResult:
     cos(dq) = (dx^2 + dy^2) / (2 l^2) - 1; a counter-clockwise bend (d <= 0) takes
     dq = +arccos(.), clockwise dq = -arccos(.); q1 = atan2(dy, dx) - dq / 2, q2 = q1 + dq.
     """
-    c0, s0 = math.cos(model.q0), math.sin(model.q0)
+    c0, s0 = model.cos_q0, model.sin_q0
     l = model.l
     dx = x - model.x0 - (l + w) * c0
     dy = y - model.y0 - (l + w) * s0
@@ -96,6 +95,13 @@ def inverse_kinematics(model: Model, x: float, y: float, w: float) -> IKResult:
     in_range = -tol <= b1 <= model.q_max + tol and -tol <= b2 <= model.q_max + tol
     return IKResult(q1=model.q0 + b1, q2=model.q0 + b1 + b2, reachable=reachable,
                     in_range=reachable and in_range, cos_argument=arg, distance=distance)
+
+
+def exact_key(*values: float) -> tuple:
+    """A key equal for two argument lists only when their floats are the same bits:
+    equal floats differ in bits only as 0.0 and -0.0, so zeros carry their sign (NaN
+    never equals, so never hits). For caches of pure results."""
+    return values + tuple(math.copysign(1.0, v) for v in values if v == 0.0)
 
 
 def _wrap(angle: float) -> float:

@@ -60,5 +60,9 @@ def load():
     dp = ctypes.POINTER(ctypes.c_double)
     fn.argtypes = [dp, dp, dp, ctypes.c_int] + [ctypes.c_double] * 7
     fn.restype = None
+    fn_io = lib.plant_steps_io      # the same steps, inputs and state in one array
+    fn_io.argtypes = [dp, dp, ctypes.c_int]
+    fn_io.restype = None
+    fn.io = fn_io
     _lib = fn
     return fn

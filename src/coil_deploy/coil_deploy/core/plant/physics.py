@@ -86,6 +86,9 @@ class Plant:
             p.delta_max, p.xe, p.ye)
         self._xs = (ctypes.c_double * 6)()
         self._qs = (ctypes.c_double * 4)()
+        self._io = (ctypes.c_double * 17)()      # plant_steps_io: x, w, growth, inputs
+        self._sensors = (('fbg', self.fbg, self._pending['fbg']),
+                         ('fluoro', self.fluoro, self._pending['fluoro']))
 
     # Inputs, held until the next command (zero-order hold)
     def command(self, tau: tuple[float, float] | None = None, wdot: float | None = None,
@@ -108,10 +111,9 @@ class Plant:
         """
         k = self.tick
         out = {}
-        for name, sched in (('fbg', self.fbg), ('fluoro', self.fluoro)):
-            if sched.takes(k):
-                self._pending[name].append(Sample(k, self._measure(name, sched.noise)))
-            q = self._pending[name]
+        for name, sched, q in self._sensors:
+            if k % sched.period == 0 and not sched.gap[0] <= k < sched.gap[1]:  # takes(k)
+                q.append(Sample(k, self._measure(name, sched.noise)))
             if q and q[0].tick + sched.latency <= k:
                 out[name] = q.popleft()
         return out
@@ -145,13 +147,12 @@ class Plant:
         h = self.h
         fn = kernel.load()
         if fn is not None:
-            xs, qs = self._xs, self._qs          # kept, not rebuilt every call
-            xs[:] = self.x
-            qs[0], qs[1], qs[2], qs[3] = self.w, st.t_c, st.m_c, st.injected
-            fn(self._kernel_params, xs, qs, n, h, self.tau[0], self.tau[1], wdot, st.r_t,
-               st.r_m, inj)
-            self.x = tuple(xs)
-            self.w, st.t_c, st.m_c, st.injected = qs[0], qs[1], qs[2], qs[3]
+            io = self._io                        # kept, not rebuilt every call
+            io[:] = (*self.x, self.w, st.t_c, st.m_c, st.injected, h, self.tau[0],
+                     self.tau[1], wdot, st.r_t, st.r_m, inj)
+            fn.io(self._kernel_params, io, n)
+            self.x = tuple(io[0:6])
+            self.w, st.t_c, st.m_c, st.injected = io[6:10]
         else:
             m = self.model
             tau1, tau2 = self.tau

@@ -95,3 +95,11 @@ void plant_steps(const double *p, double *x, double *q, int n, double h, double 
         q[3] = q[3] + tau_in * h;
     }
 }
+
+/* plant_steps with one in/out array (fewer ctypes arguments to convert per call):
+ * io = (x[6], w, t_c, m_c, injected, h, tau1, tau2, wdot, r_t, r_m, tau_in); x and
+ * (w, t_c, m_c, injected) are updated in place. */
+void plant_steps_io(const double *p, double *io, int n)
+{
+    plant_steps(p, io, io + 6, n, io[10], io[11], io[12], io[13], io[14], io[15], io[16]);
+}

@@ -66,6 +66,32 @@ class SensorStream:
         return reason
 
     def _check(self, stamp: float, values: tuple[float, ...]) -> str | None:
+        if self._plausible(stamp, values):
+            return None
+        return self._reason(stamp, values)
+
+    def _plausible(self, stamp: float, values: tuple[float, ...]) -> bool:
+        """True where _reason certainly finds nothing: each of its tests passes (the
+        common case, checked in one pass); False: ask _reason."""
+        lim = self.limits
+        n = len(lim.names)
+        if len(values) < n or not (math.isfinite(stamp) and stamp >= 0.0):
+            return False
+        bound, isfinite = lim.bound, math.isfinite
+        for v in values[:n]:
+            if not (isfinite(v) and abs(v) <= bound):
+                return False
+        if self.stamp is None:
+            return True
+        if not stamp > self.stamp or stamp - self.stamp < lim.min_interval:
+            return False
+        jump = lim.max_jump
+        for v, p in zip(values[:n], self.values):
+            if abs(v - p) > jump:
+                return False
+        return True
+
+    def _reason(self, stamp: float, values: tuple[float, ...]) -> str | None:
         lim = self.limits
         for name, v in zip(lim.names, values):
             if not math.isfinite(v):

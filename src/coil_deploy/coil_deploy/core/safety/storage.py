@@ -73,6 +73,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from itertools import islice
+from operator import mul, sub
 
 from coil_deploy.core.model.catheter import Model
 
@@ -120,8 +122,8 @@ def compression_and_gradient(model: Model, q: tuple[float, float], t_c: float, w
     l = model.l
     lw = l + w
     c1, s1, c2, s2 = math.cos(q[0]), math.sin(q[0]), math.cos(q[1]), math.sin(q[1])
-    tx = model.x0 + lw * math.cos(model.q0) + l * (c1 + c2)
-    ty = model.y0 + lw * math.sin(model.q0) + l * (s1 + s2)
+    tx = model.x0 + lw * model.cos_q0 + l * (c1 + c2)
+    ty = model.y0 + lw * model.sin_q0 + l * (s1 + s2)
     rx, ry = model.xe - tx, model.ye - ty
     rho = math.hypot(rx, ry)
     ux, uy = rx / rho, ry / rho
@@ -180,11 +182,17 @@ class StorageMonitor:
         self.kappas = [ks * mismatch * (2.0 * i / (n - 1) - 1.0) for i in range(n)] \
             if n > 1 else [0.0]
         self.dk = 2.0 * ks * mismatch / (n - 1) if n > 1 else 0.0
-        self._weights: dict[tuple[int, float], tuple[list[float], list[float], float]] = {}
+        self._half = [0.5 * kap for kap in self.kappas]     # 0.5 kappa of (S3), as used
+        # (n, dt) -> (c, d, t_m - t_0, (C, D, X)): the weights of a regular window
+        self._weights: dict[tuple[int, float], tuple] = {}
         self.reset()
 
     def reset(self) -> None:
         self.samples: deque = deque(maxlen=self.window)      # (t, q1, q2, t_c, w)
+        # the same samples by column, for the sums of (S6)
+        self._t: deque = deque(maxlen=self.window)
+        self._q1: deque = deque(maxlen=self.window)
+        self._q2: deque = deque(maxlen=self.window)
         self.grad_w: deque = deque()                         # (t_m, grad W) for (S9)
         self.q_ref: tuple[float, float] | None = None
         self.prev: tuple[float, tuple[float, float]] | None = None     # (t, q)
@@ -202,31 +210,34 @@ class StorageMonitor:
 
     def _fit_time(self) -> float:
         """t_m of the current window (the mean sample time)."""
-        return sum(x[0] for x in self.samples) / len(self.samples)
+        return sum(self._t) / len(self._t)
 
     def _fit(self) -> tuple[float, tuple[float, float], tuple[float, float],
                             tuple[float, float, float]]:
-        times = [s[0] for s in self.samples]
+        # Same operations in the same order as fit_weights and the plain sums (the sums
+        # run left to right from 0, as sum() does): bitwise the reference numbers
+        times = list(self._t)
         n = len(times)
         dt = (times[-1] - times[0]) / (n - 1)
-        regular = all(abs(times[i + 1] - times[i] - dt) <= 1e-9 * max(dt, 1e-9)
-                      for i in range(n - 1))
+        # regular: every |t_i+1 - t_i - dt| <= tol. fl(x - dt) is monotone in x, so the
+        # extremes of the differences decide it exactly.
+        tol = 1e-9 * max(dt, 1e-9)
+        diffs = list(map(sub, islice(times, 1, None), times))
+        regular = (abs(max(diffs) - dt) <= tol and abs(min(diffs) - dt) <= tol
+                   and not math.isnan(sum(diffs)))         # (a NaN fails every test)
         key = (n, round(dt, 12))
-        if regular and key in self._weights:
-            c, d, off = self._weights[key]
+        cached = self._weights.get(key) if regular else None
+        if cached is not None:
+            c, d, off, sums = cached
             tm = times[0] + off
         else:
             c, d, tm = fit_weights(times)
+            sums = (sum(map(mul, c, c)), sum(map(mul, d, d)), sum(map(mul, c, d)))
             if regular:
-                self._weights[key] = (c, d, tm - times[0])
-        q1 = sum(ci * s[1] for ci, s in zip(c, self.samples))
-        q2 = sum(ci * s[2] for ci, s in zip(c, self.samples))
-        v1 = sum(di * s[1] for di, s in zip(d, self.samples))
-        v2 = sum(di * s[2] for di, s in zip(d, self.samples))
-        cc = sum(x * x for x in c)
-        dd = sum(x * x for x in d)
-        cd = sum(x * y for x, y in zip(c, d))
-        return tm, (q1, q2), (v1, v2), (cc, dd, cd)
+                self._weights[key] = (c, d, tm - times[0], sums)
+        q1s, q2s = self._q1, self._q2
+        return (tm, (sum(map(mul, c, q1s)), sum(map(mul, c, q2s))),
+                (sum(map(mul, d, q1s)), sum(map(mul, d, q2s))), sums)
 
     def update(self, t: float, q: tuple[float, float], q_star: tuple[float, float],
                t_c: float = 0.0, w: float = 0.0) -> str | None:
@@ -239,6 +250,9 @@ class StorageMonitor:
             return None                 # not a newer sample
         self.prev = (t, q)
         self.samples.append((t, q[0], q[1], t_c, w))
+        self._t.append(t)
+        self._q1.append(q[0])
+        self._q2.append(q[1])
         ref = self.q_ref
         if ref is None or max(abs(q_star[0] - ref[0]), abs(q_star[1] - ref[1])) > \
                 self.target_tolerance:
@@ -284,13 +298,14 @@ class StorageMonitor:
         z = NOISE_SIGMAS
         limit = self.rise_limit + 0.25 * self.dk * self.s_max + z * z * e_two    # (S10)
         base = v - self.injected
-        rise = math.inf
         first = self.v_min[0] == math.inf
-        for i, kap in enumerate(self.kappas):
-            vk = base + 0.5 * kap * s
-            if not first:
-                rise = min(rise, vk - z * sd - self.v_min[i])
-            self.v_min[i] = min(self.v_min[i], vk + z * sd)
+        zsd = z * sd
+        vks = [base + hk * s for hk in self._half]
+        v_min = self.v_min
+        # min(a, b) is b if b < a else a: the comprehensions below take the same values
+        rise = math.inf if first else min(math.inf, *[vk - zsd - vm
+                                                      for vk, vm in zip(vks, v_min)])
+        self.v_min = [u if u < vm else vm for u, vm in zip([vk + zsd for vk in vks], v_min)]
         if first:
             self.rise, self.limit = -math.inf, limit
             return None

@@ -15,7 +15,8 @@ from typing import Iterable, Sequence
 
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.control.joint import target_tip
-from coil_deploy.core.model.kinematics import IKResult, inverse_kinematics, tip_position
+from coil_deploy.core.model.kinematics import (IKResult, exact_key, inverse_kinematics,
+                                               tip_position)
 from coil_deploy.core.model.catheter import Model
 from coil_deploy.core.safety.sensor_checks import SensorStream, StreamLimits, limits_from_values
 from coil_deploy.core.safety.storage import StorageMonitor, storage_options
@@ -105,6 +106,17 @@ def command_out_of_range(commands: Sequence[float], max_torque: float, max_speed
     return None
 
 
+def _commands_in_range(commands: Sequence[float], max_torque: float, max_speed: float,
+                       max_injection: float) -> bool:
+    """True where command_out_of_range certainly finds nothing (its comparisons); False:
+    ask it."""
+    if len(commands) == 4:
+        tau1, tau2, wdot, injection = commands
+        return (not abs(tau1) > max_torque and not abs(tau2) > max_torque
+                and not abs(wdot) > max_speed and 0.0 <= injection <= max_injection)
+    return False
+
+
 @dataclass(frozen=True)
 class Limits:
     """The supervisor's thresholds beyond the ones of Eq. 4-24 (validated parameters)."""
@@ -159,53 +171,61 @@ class Supervisor:
                                        **dict(limits.storage_options))
                         if math.isfinite(limits.storage_rise) else None)
         self.state = SupervisorState()
+        self._target: tuple = (None, None)   # (key, (x*, IK)): x* and its IK depend on
+                                             # (t_c, w) only, which repeat at rest
 
     def check(self, inp: SupervisorInputs) -> str | None:
-        """The reason to break now, or None. Pure apart from reading the parameters."""
+        """The reason to break now, or None. Pure apart from reading the parameters.
+
+        The rules in order; each one's passing case is tested inline (the same
+        comparisons as the rule functions above) and the rule function words the reason."""
         m = self.model
         isfinite = math.isfinite
-        if not (isfinite(inp.bends[0]) and isfinite(inp.bends[1]) and isfinite(inp.w)
-                and isfinite(inp.t_c) and isfinite(inp.force_estimate)
-                and all(isfinite(c) for c in inp.commands)):
+        b1, b2 = inp.bends[0], inp.bends[1]
+        w, t_c, fe, commands = inp.w, inp.t_c, inp.force_estimate, inp.commands
+        if not (isfinite(b1) and isfinite(b2) and isfinite(w) and isfinite(t_c)
+                and isfinite(fe) and all(isfinite(c) for c in commands)):
             return non_finite((('/fbg/joint_states', inp.bends),
-                               ('/fluoro/base_displacement', inp.w), ('/coil/growth', inp.t_c),
-                               ('/contact/force_estimate', inp.force_estimate),
-                               ('commands', tuple(inp.commands))))
+                               ('/fluoro/base_displacement', w), ('/coil/growth', t_c),
+                               ('/contact/force_estimate', fe),
+                               ('commands', tuple(commands))))
         # The supervisor recomputes x* itself (Eq. 3-9): it does not trust the controller.
-        x, y = target_tip(m, self.f_star, inp.t_c, inp.w)
-        ik = inverse_kinematics(m, x, y, inp.w)
-        unreachable = target_unreachable(m, x, y, inp.w, ik)
+        key = exact_key(t_c, w)
+        if key == self._target[0]:
+            x, y, ik = self._target[1]
+        else:
+            x, y = target_tip(m, self.f_star, t_c, w)
+            ik = inverse_kinematics(m, x, y, w)
+            self._target = (key, (x, y, ik))
         # A target that was never feasible is 'unreachable' (R3-B); one that was feasible
         # and moved out has 'left C_join' (Eq. 4-24), even where it also leaves the reach.
-        if unreachable and not self.state.target_was_feasible:
+        if not ik.reachable and not self.state.target_was_feasible:
             if self.break_on_unreachable:
-                return unreachable
+                return target_unreachable(m, x, y, w, ik)
         elif self.enforce_region:
-            reason = target_outside_region(self.region, x, y, inp.w, ik)
+            if not (ik.in_range and self.region.in_wall(x, y)):
+                return target_outside_region(self.region, x, y, w, ik)
+            self.state.target_was_feasible = True
+        if abs(fe) > self.margin * abs(self.f_max):
+            return force_beyond_margin(fe, self.f_max, self.margin)
+        lim = self.limits
+        if not _commands_in_range(commands, lim.max_torque, lim.max_base_speed,
+                                  lim.max_injection_rate):
+            reason = command_out_of_range(commands, lim.max_torque, lim.max_base_speed,
+                                          lim.max_injection_rate)
             if reason:
                 return reason
-            self.state.target_was_feasible = True
-        reason = force_beyond_margin(inp.force_estimate, self.f_max, self.margin)
-        if reason:
-            return reason
-        lim = self.limits
-        reason = command_out_of_range(inp.commands, lim.max_torque, lim.max_base_speed,
-                                      lim.max_injection_rate)
-        if reason:
-            return reason
-        reason = bends_out_of_range(inp.bends[0], inp.bends[1], m.q_max, self.bend_tolerance)
-        if reason:
-            return reason
-        q1 = m.q0 + inp.bends[0]
-        tx, ty = tip_position(m, q1, q1 + inp.bends[1], inp.w)
-        reason = tip_outside_wall(self.region, tx, ty)
-        if reason:
-            return reason
-        if self.storage is not None and ik.in_range and len(inp.commands) == 4:
+        tol = self.bend_tolerance
+        if b1 < -tol or b1 > m.q_max + tol or b2 < -tol or b2 > m.q_max + tol:
+            return bends_out_of_range(b1, b2, m.q_max, tol)
+        q1 = m.q0 + b1
+        tx, ty = tip_position(m, q1, q1 + b2, w)
+        if not self.region.in_wall(tx, ty):
+            return tip_outside_wall(self.region, tx, ty)
+        if self.storage is not None and ik.in_range and len(commands) == 4:
             # errata 13: V must not rise while q* (the supervisor's own IK of x*) is fixed
             # and the loop is closed (a torque command has been given)
-            return self.storage.update(inp.t, (q1, q1 + inp.bends[1]), (ik.q1, ik.q2),
-                                       inp.t_c, inp.w)
+            return self.storage.update(inp.t, (q1, q1 + b2), (ik.q1, ik.q2), t_c, w)
         return None
 
     def update(self, inp: SupervisorInputs) -> SupervisorState:

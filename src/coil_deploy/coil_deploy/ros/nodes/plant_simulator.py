@@ -29,6 +29,9 @@ from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT,
+                                         PlantStep)
+from coil_deploy.bag.encoders import encode
 from coil_deploy.core.growth.source import profile_for_node
 from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_parameters,
                                       joint_values, qos, repeating, run_node, status_broken,
@@ -36,11 +39,10 @@ from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_p
 from coil_deploy.contract.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
                                 LIVELINESS_LEASE_S, RECORDER_PROGRESS)
 from coil_deploy.core.loop.schedule import Schedule
-from coil_deploy.bag.markers import RclpyBackend, markers_from_plant
+from coil_deploy.bag.markers import RclpyBackend
 
 NAME = 'plant_simulator'
 SUPERVISOR = '/safety/status'
-MARKER_PERIOD_S = 0.1
 
 
 class PlantSimulator(Node):
@@ -55,12 +57,14 @@ class PlantSimulator(Node):
         self.sched = Schedule.from_values(v)
         self.P = self.sched.period
         self.h_ns = self.sched.h_ns
-        self.end_tick = int(round(v['scenario.duration'] / v['sim.time_step']))
-        self.post_break = int(round(v['sim.post_break_duration'] / v['sim.time_step']))
         self.region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
-        self.marker_every = max(1, int(round(MARKER_PERIOD_S / (self.P * self.sched.h)))) \
-            * self.P
+        # the plant's logic under the lockstep contract (core/loop/steps.py)
+        h = v['sim.time_step']
+        self.step = PlantStep(self.sched, self.plant, self.region,
+                              int(round(v['scenario.duration'] / h)),
+                              int(round(v['sim.post_break_duration'] / h)))
         self.backend = RclpyBackend()
+        self._sent_tick = -1
         q = topic_qos
         self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
             ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
@@ -196,21 +200,22 @@ class PlantSimulator(Node):
         if not self.started or self.finished or self.deadman_reason:
             return
         k = self.plant.tick
-        was = self.plant.stopped
-        self.plant.stop()               # dead-man switch: the supervisor is silent
+        # dead-man switch: injection and base motion stop (realtime: the run ends
+        # post_break later; lockstep cannot go on without verdicts and ends now)
+        if self.realtime:
+            self.step.stop(k)
+        else:
+            self.plant.stop()
         self.deadman_reason = (f'supervisor_lost: no /safety/status after t = '
                                f'{k * self.sched.h:.3f} s: {how}: injection and base motion '
                                'stopped by the plant')
         self.get_logger().error(self.deadman_reason)
-        if self.realtime:
-            if not was:
-                self.end_tick = min(self.end_tick, k + self.post_break)
-        else:
-            self._finish()          # lockstep cannot go on without verdicts
+        if not self.realtime:
+            self._finish()
 
     def _on_break(self, msg: Bool) -> None:
         if msg.data and self.realtime:
-            self.plant.stop()
+            self.step.stop(self.plant.tick)
 
     def _on_start(self, request, response):
         if self.started:
@@ -249,10 +254,9 @@ class PlantSimulator(Node):
         if self.recorder_lag and k - self.recorded_tick > self.recorder_lag:
             return                          # let the recorder catch up: nothing is lost
         got = [self.torque.get(k), self.wdot.get(k), self.injection.get(k), self.status.get(k)]
-        if got[3] is True and not self.plant.stopped:
+        if got[3] is True:
             # the break: injection and base motion stop now, whatever else is missing
-            self.plant.stop()
-            self.end_tick = min(self.end_tick, k + self.post_break)
+            self.step.stop(k)
         if any(g is None for g in got):
             if not self._hold_allowed(k, got):
                 return
@@ -262,16 +266,15 @@ class PlantSimulator(Node):
             got = [g if g is not None else hv for g, hv in zip(got, held)]
         tau, wdot, inj, broken = got
         t_in = time.perf_counter()
-        self._apply(k, tau, wdot, inj, broken)
-        if self.finished:
+        for store in (self.torque, self.wdot, self.injection, self.status):
+            store.by_tick.pop(k - 4 * self.P, None)
+        # Apply tick k and integrate to the next control tick, publishing on the way
+        published = self.step.step(k, {TORQUE: tau, WDOT: wdot, INJECTION: inj,
+                                       STATUS: broken})
+        if self.step.ended:
+            self._finish()
             return
-        # Integrate to the next control tick, publishing the sensor samples on the way
-        while True:
-            n = self.plant.next_event(self.P)
-            self.plant.advance(n)
-            self._publish_tick()
-            if self.plant.tick % self.P == 0:
-                break
+        self._publish_tick(published)
         self._last_progress = time.monotonic()
         if self._profile is not None:
             self._profile.setdefault('step_and_publish', []).append(time.perf_counter() - t_in)
@@ -315,53 +318,24 @@ class PlantSimulator(Node):
                 time.monotonic() - self._wait_wall > 2.0 * self.heartbeat_timeout:
             self._deadman(f'none within {2e3 * self.heartbeat_timeout:.0f} ms')
 
-    def _apply(self, k: int, tau, wdot, inj, broken) -> None:
-        self.plant.command(tau=tau, wdot=wdot, injection=inj)
-        if broken and not self.plant.stopped:
-            self.plant.stop()
-            self.end_tick = min(self.end_tick, k + self.post_break)
-        for store in (self.torque, self.wdot, self.injection, self.status):
-            store.by_tick.pop(k - 4 * self.P, None)
-        if k >= self.end_tick:
-            self._finish()
-
-    def _publish_tick(self) -> None:
-        """Sensor samples due now; at a control tick also truth, markers and /clock."""
-        p = self.plant
-        k = p.tick
-        ns = k * self.h_ns
-        if self.realtime:
-            ns = self.wall_ns0 + ns
-        sensed = p.sense()
-        if k % self.P == 0:
-            self._last_sent = []
-        sent = self._last_sent
-        if 'fbg' in sensed:             # (none in an FBG dropout: the schedule skips them)
-            s = sensed['fbg']
-            sent.append(('/fbg/joint_states', wire.fbg(self._ns(s.tick), *s.values)))
-            self.pub['/fbg/joint_states'].publish(sent[-1][1])
-        if 'fluoro' in sensed:
-            s = sensed['fluoro']
-            sent.append(('/fluoro/base_displacement', wire.fluoro(self._ns(s.tick),
-                                                                  *s.values)))
-            self.pub['/fluoro/base_displacement'].publish(sent[-1][1])
-        if k % self.P == 0:
-            truth = p.truth()
-            ux, uy = truth['u']
-            self.pub['/plant/contact_force'].publish(wire.force(ns, truth['F_e'], ux, uy))
-            self.pub['/plant/tip_position'].publish(wire.point(ns, *truth['tip']))
-            if k % self.marker_every == 0:
-                sec, nsec = divmod(ns, 1_000_000_000)
-                self.pub['/visualization/markers'].publish(markers_from_plant(
-                    self.backend, {'plant': p, 'region': self.region, 'w': p.w,
-                                   'target': None}, sec, nsec))
-            if not self.realtime:
-                sent.append(('/clock', wire.clock(ns)))
-                self.pub['/clock'].publish(sent[-1][1])
-        if k % self.P == 0:
-            if self._profile is not None:
-                self._profile.setdefault('publish', []).append(time.perf_counter() - self._t_tick)
-            self._t_tick = time.perf_counter()
+    def _publish_tick(self, published=None) -> None:
+        """What the plant published (its current tick's samples, truth, markers and, in
+        lockstep, /clock unless given): encoded and sent. The sensor samples and /clock of
+        the newest control tick are kept for a re-send (stall recovery)."""
+        for k_pub, topic, stamp, payload in (self.step.publish() if published is None
+                                             else published):
+            if topic == CLOCK and self.realtime:
+                continue                        # realtime: wall clock, no /clock
+            if k_pub % self.P == 0 and k_pub != self._sent_tick:
+                self._sent_tick, self._last_sent = k_pub, []
+                if self._profile is not None:
+                    self._profile.setdefault('publish', []).append(
+                        time.perf_counter() - self._t_tick)
+                self._t_tick = time.perf_counter()
+            data = encode(topic, self._ns(stamp), payload, self.backend)
+            if topic in (FBG, FLUORO, CLOCK):
+                self._last_sent.append((topic, data))
+            self.pub[topic].publish(data)
 
     def _ns(self, tick: int) -> int:
         ns = tick * self.h_ns
@@ -441,16 +415,14 @@ class PlantSimulator(Node):
                   and time.monotonic() - self.last_status_wall > self.heartbeat_timeout)
         if silent and not self.plant.stopped:
             self._deadman(f'none within {1e3 * self.heartbeat_timeout:.0f} ms')
-        if st and not self.plant.stopped:
-            self.plant.stop()
-            self.end_tick = min(self.end_tick, self.plant.tick + self.post_break)
+        if st:
+            self.step.stop(self.plant.tick)
         self.steps += 1
         if due - self.plant.tick > 1:
             self.late_steps += 1
         while self.plant.tick < due and not self.finished:
-            self.plant.advance(1)
-            self._publish_tick()
-            if self.plant.tick >= self.end_tick:
+            self._publish_tick(self.step.advance(1))
+            if self.step.finished():
                 self._finish()
 
 

@@ -1,0 +1,114 @@
+"""A bystander (what `ros2 topic echo`, rqt or a Foxglove bridge do) joining the domain of a
+running graph, listening and leaving, must not break the procedure (issue 12, item 4).
+
+Through the real graph (bringup.py), lockstep and realtime: the bystander
+(coil_deploy.ros.bystander) joins again and again, each time a new DDS participant, from
+start-up until the graph has gone, subscribing sensors, commands, /diagnostics and markers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
+from graph_helpers import CONFIG, ROOT, bringup, duration_file
+
+R3A = CONFIG / 'r3a_force_regulation.yaml'
+R4A = CONFIG / 'r4a_deployment.yaml'
+pytestmark = pytest.mark.timeout(300)
+SENSOR, COMMAND = '/fbg/joint_states', '/catheter/tendon_torque_cmd'
+MARKERS, DIAGNOSTICS = '/visualization/markers', '/diagnostics'
+# a mix of QoS modes, as different tools would subscribe. best_available is not asserted
+# on: a fresh participant resolves it before it has discovered the writers, which may then
+# refuse it (incompatible LIVELINESS, seen here)
+TOPICS = [f'{SENSOR}:topic', f'{COMMAND}:topic', '/coil/growth:topic',
+          '/fluoro/base_displacement:echo', '/coil/injection_rate_cmd:best_available',
+          '/safety/status:default', f'{DIAGNOSTICS}:topic', f'{MARKERS}:default',
+          '/plant/contact_force:sensor_data', '/clock:best_available']
+
+
+def run_with_bystander(tmp_path, files, *extra: str):
+    """bringup.py with a bystander on the same domain: (bringup process, summary,
+    bystander report)."""
+    domain = claim_domain_id()                 # held here; bringup keeps the id it is given
+    try:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                   PYTHONUNBUFFERED='1')
+        bystander = subprocess.Popen(
+            [sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics', *TOPICS,
+             '--join-after', '2.0', '--stay', '1.0', '--pause', '0.3', '--repeat', '40',
+             '--until-idle', '--poll-graph', '2'],
+            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            proc = bringup(tmp_path / 'run', files, domain, '--no-report', *extra)
+            out, err = bystander.communicate(timeout=90)
+        finally:
+            if bystander.poll() is None:
+                bystander.kill()
+                bystander.wait()
+    finally:
+        release_domain_id(domain)
+    (tmp_path / 'bystander.json').write_text(out)     # kept for a post-mortem
+    assert bystander.returncode == 0, err
+    report = json.loads(out.strip().splitlines()[-1])
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    return proc, summary, report
+
+
+def check(proc, summary, report, span_end: float, start: float = 0.0):
+    assert proc.returncode == 0, proc.stderr
+    assert summary['outcome'] == 'completed' and summary['break'] is None, summary['break']
+    assert not summary['lost_nodes']
+    # it really listened: sensors, commands and markers arrived, diagnostics' writers seen
+    for topic in (SENSOR, COMMAND, MARKERS, '/coil/growth', '/safety/status',
+                  '/fluoro/base_displacement'):
+        assert report['counts'][topic] > 0, (topic, report['counts'])
+    assert any(v['publishers'][DIAGNOSTICS] > 0 for v in report['visits'])
+    # and at least one visit was wholly inside the procedure: joined after its start
+    # (the first sensor sample it got is a later one) and left before its end
+    inside = [v for v in report['visits'] if SENSOR in v['stamps']
+              and start < v['stamps'][SENSOR][0] and v['stamps'][SENSOR][1] < span_end]
+    assert inside, [v.get('stamps') for v in report['visits']]
+    return inside
+
+
+def test_bystander_mid_run_lockstep(tmp_path):
+    files = [R3A, duration_file(tmp_path, 1.5)]
+    proc, summary, report = run_with_bystander(tmp_path, files)
+    assert summary['mode'] == 'lockstep'
+    check(proc, summary, report, span_end=1.5)
+    # lockstep: nothing the bystander did changes what the graph recorded or published
+    assert summary['messages_lost'] == {} and summary['messages_from_elsewhere'] == {}
+
+
+def test_bystander_mid_run_realtime(tmp_path):
+    files = [R4A, duration_file(tmp_path, 3.0)]
+    proc, summary, report = run_with_bystander(tmp_path, files, '--realtime')
+    assert summary['mode'] == 'realtime'
+    # realtime stamps are wall-clock: the run is the span of the bystander's own view
+    # bounded by the recorded bag (metadata: start and duration)
+    import yaml
+    info = yaml.safe_load((tmp_path / 'run' / 'bag' / 'metadata.yaml').read_text())
+    info = info['rosbag2_bagfile_information']
+    start = info['starting_time']['nanoseconds_since_epoch'] * 1e-9
+    check(proc, summary, report, span_end=start + info['duration']['nanoseconds'] * 1e-9,
+          start=start)
+
+
+@pytest.mark.parametrize('argv, fragment', [
+    (['--topics', 'fbg/joint_states'], "a topic name starts with '/'"),
+    (['--topics', '/fbg/joint_states:reliable'], "QoS mode 'reliable'"),
+    (['--topics', '/clock', '--stay', '-1'], '--stay = -1 must be >= 0'),
+    (['--topics', '/clock', '--repeat', '0'], '--repeat = 0 must be >= 1'),
+])
+def test_bystander_refuses_bad_options(argv, fragment):
+    """Before it joins any domain: exit 2 and a message naming what is wrong."""
+    proc = subprocess.run([sys.executable, '-m', 'coil_deploy.ros.bystander', *argv],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2 and fragment in proc.stderr, proc.stderr
+    assert 'Traceback' not in proc.stderr

@@ -63,7 +63,8 @@ class ControlNode(Node):
                                  topic_qos('/safety/break'))
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         if not self.realtime:
-            self.create_timer(1.0, self._check_stall, clock=steady)
+            self.stall_recovery = self.values['lockstep.stall_recovery']
+            self.create_timer(self.stall_recovery / 4, self._check_stall, clock=steady)
         elif not self.event_driven:
             self.create_timer(1.0 / self.values['control.rate'], self._realtime_tick,
                               clock=steady)
@@ -112,10 +113,12 @@ class ControlNode(Node):
         self.on_input()
 
     def _check_stall(self) -> None:
-        """Waiting a second for an input: repeat the last outputs, say what is missing.
+        """Waiting lockstep.stall_recovery for an input: repeat the last outputs, say what
+        is missing.
         Only once the procedure runs (a supervisor verdict has arrived): before the plant
         starts, waiting is normal."""
-        if time.monotonic() - self._progress_wall < 1.0 or self.status.latest_tick is None:
+        if time.monotonic() - self._progress_wall < self.stall_recovery \
+                or self.status.latest_tick is None:
             return
         if self.next_tick > self.end_tick:
             return

@@ -99,8 +99,8 @@ def inverse_kinematics(model: Model, x: float, y: float, w: float) -> IKResult:
 
 def exact_key(*values: float) -> tuple:
     """A key equal for two argument lists only when their floats are the same bits:
-    equal floats differ in bits only as 0.0 and -0.0, so zeros carry their sign (NaN
-    never equals, so never hits). For caches of pure results."""
+    equal floats differ in bits only as 0.0 and -0.0, so zeros carry their sign (a NaN
+    equals only itself, the same object: the same bits). For caches of pure results."""
     return values + tuple(math.copysign(1.0, v) for v in values if v == 0.0)
 
 

@@ -173,6 +173,11 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('supervisor.bend_tolerance', 0.05, 'measured bends may leave [0, q_max] by '
               'this much before a break', 'rad', low=0.0, high=1.0,
               nodes=('safety_supervisor',)),
+    ParamSpec('lockstep.stall_recovery', 0.25, 'lockstep: a node (or the plant) that has '
+              'waited this long (wall time) for an input repeats its newest outputs, in case '
+              'a reader missed them; must be at most half of supervisor.heartbeat_timeout, so '
+              'that two repeats go out before the watchdog breaks for the same silence', 's',
+              low=0.01, high=60.0),
     ParamSpec('supervisor.heartbeat_timeout', 1.0, 'break when a node output (torque, '
               'wdot, injection, growth, force estimate) the supervisor needs has not arrived '
               'this long (wall time) after the sensors of its tick; the plant stops '
@@ -532,6 +537,22 @@ def check_consistency(scenario: Scenario) -> None:
                             f"{v['faults.fbg_dropout_start']:g} s is before the second FBG "
                             f"sample ({1.0 / v['sensors.fbg_rate']:g} s): a stream that never "
                             'delivered cannot be told stale')
+    # Timeouts in order (README "Timeouts"): a recovery fires before the watchdog that
+    # would break for the same cause
+    if 'lockstep.stall_recovery' in v and 'supervisor.heartbeat_timeout' in v and \
+            2.0 * v['lockstep.stall_recovery'] > v['supervisor.heartbeat_timeout']:
+        raise ScenarioError(f"parameter 'lockstep.stall_recovery' = "
+                            f"{v['lockstep.stall_recovery']:g} s is more than half of "
+                            f"'supervisor.heartbeat_timeout' = "
+                            f"{v['supervisor.heartbeat_timeout']:g} s: a stalled message would "
+                            'not be repeated twice before the watchdog breaks for it')
+    if 'supervisor.node_silence' in v and 'supervisor.heartbeat_timeout' in v and \
+            v['supervisor.node_silence'] >= v['supervisor.heartbeat_timeout']:
+        raise ScenarioError(f"parameter 'supervisor.node_silence' = "
+                            f"{v['supervisor.node_silence']:g} s is not shorter than "
+                            f"'supervisor.heartbeat_timeout' = "
+                            f"{v['supervisor.heartbeat_timeout']:g} s: a dead node (lease lost) "
+                            'must be found before the watchdog for a hung one fires')
     # the storage rule's noise allowance must cover the noise the plant's FBG has
     # (supervisor.storage_fbg_noise; the supervisor node does not see sensors.fbg_noise)
     if 'sensors.fbg_noise' in v and 'supervisor.storage_fbg_noise' in v and \

@@ -28,6 +28,7 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
+from coil_deploy.core.safety.sensor_checks import MAX_REPEATS
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT,
                                          PlantStep)
@@ -43,6 +44,9 @@ from coil_deploy.bag.markers import RclpyBackend
 
 NAME = 'plant_simulator'
 SUPERVISOR = '/safety/status'
+# re-sends of one tick's samples while the lockstep stalls: fewer than the copies the
+# supervisor's sample checks take for a burst
+MAX_RESENDS = MAX_REPEATS - 1
 
 
 class PlantSimulator(Node):
@@ -65,6 +69,7 @@ class PlantSimulator(Node):
                               int(round(v['sim.post_break_duration'] / h)))
         self.backend = RclpyBackend()
         self._sent_tick = -1
+        self._resends: dict[int, int] = {}     # tick -> re-sends of its samples
         q = topic_qos
         self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
             ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
@@ -108,7 +113,8 @@ class PlantSimulator(Node):
         if self.realtime:
             self.create_timer(0.001, self._realtime_step, clock=steady)
         else:
-            self.create_timer(1.0, self._resend_if_stalled, clock=steady)
+            self.stall_recovery = v['lockstep.stall_recovery']
+            self.create_timer(self.stall_recovery / 4, self._resend_if_stalled, clock=steady)
             self.create_timer(0.005, self._watch, clock=steady)
         self.get_logger().info(f'ready ({"realtime" if self.realtime else "lockstep"}), '
                                f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
@@ -342,14 +348,21 @@ class PlantSimulator(Node):
         return self.wall_ns0 + ns if self.realtime else ns
 
     def _resend_if_stalled(self) -> None:
-        """Waiting a second for a command (a message lost while discovery settled):
+        """Waiting lockstep.stall_recovery for a command (a message lost while discovery
+        settled):
         publish the waiting tick's sensor samples and /clock again, and say what is
         missing. The nodes repeat their own outputs likewise (ControlNode)."""
         if self.finished or self.realtime or not self.started:
             return
         last = getattr(self, '_last_progress', self.t_wall0)
-        if time.monotonic() - last > 1.0:
+        if time.monotonic() - last > self.stall_recovery:
             k = self.plant.tick
+            # at most MAX_RESENDS copies of a tick's samples: more would be a burst to the
+            # supervisor's sample checks (core/safety/sensor_checks.py MAX_REPEATS)
+            resends = self._resends.get(k, 0)
+            if resends >= MAX_RESENDS:
+                return
+            self._resends = {k: resends + 1}
             missing = [n for n, s in (('torque', self.torque), ('wdot', self.wdot),
                                       ('injection', self.injection), ('status', self.status))
                        if s.get(k) is None]

@@ -1,0 +1,187 @@
+"""The OS side of realtime runs: SCHED_FIFO, CPU pinning, locked memory, absolute deadlines.
+
+The practice of ros2_control (realtime_tools, controller_manager): a loop thread runs on
+SCHED_FIFO at a fixed priority whatever the kernel (a PREEMPT_RT kernel, /sys/kernel/
+realtime = 1, only tightens it), all memory is locked so that no page fault stalls a
+deadline, and the loop sleeps to absolute deadlines so that lateness never accumulates.
+Where the OS refuses (no CAP_SYS_NICE and RLIMIT_RTPRIO below the priority, RLIMIT_MEMLOCK
+too small), the caller gets one warning and the run goes on at normal priority.
+
+Nothing here imports rclpy: the deadline logic is unit-tested with a fake clock.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import resource
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+MCL_CURRENT, MCL_FUTURE = 1, 2          # <sys/mman.h>
+CLOCK_MONOTONIC, TIMER_ABSTIME = 1, 1   # <time.h>, Linux values
+
+
+def has_realtime_kernel() -> bool:
+    """A PREEMPT_RT kernel says so in /sys/kernel/realtime (absent elsewhere)."""
+    try:
+        with open('/sys/kernel/realtime', encoding='ascii') as f:
+            return f.read().strip() == '1'
+    except OSError:
+        return False
+
+
+@dataclass
+class RealtimeSetup:
+    """What configure_thread obtained for one thread, and what the OS refused."""
+
+    priority: int
+    fifo: bool = False
+    cpus: tuple[int, ...] = ()
+    memory_locked: bool = False
+    refused: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        got = [f'SCHED_FIFO {self.priority}' if self.fifo else 'normal scheduling']
+        if self.cpus:
+            got.append(f'CPU {",".join(map(str, self.cpus))}')
+        if self.memory_locked:
+            got.append('memory locked')
+        kernel = 'PREEMPT_RT' if has_realtime_kernel() else 'not PREEMPT_RT'
+        return f'{", ".join(got)} ({kernel} kernel)'
+
+    def warning(self) -> str | None:
+        """The one warning for what was refused, None when nothing was."""
+        if not self.refused:
+            return None
+        soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+        return ('realtime.priority ' + str(self.priority) + ' refused by the OS (' +
+                '; '.join(self.refused) + f'; RLIMIT_RTPRIO {soft}): running at normal '
+                'priority. Allow it with "@realtime - rtprio 99" and "@realtime - memlock '
+                'unlimited" in /etc/security/limits.conf, or docker run --cap-add=sys_nice '
+                '--ulimit rtprio=99 --ulimit memlock=-1 (README, real-time)')
+
+
+_memory = {'locked': False, 'tried': False, 'error': ''}
+_libc = None
+
+
+def _lib():
+    global _libc
+    if _libc is None:
+        _libc = ctypes.CDLL(None, use_errno=True)
+    return _libc
+
+
+def lock_memory() -> str:
+    """mlockall(MCL_CURRENT | MCL_FUTURE), once per process; '' or why it failed."""
+    if not _memory['tried']:
+        _memory['tried'] = True
+        if _lib().mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            _memory['error'] = f'mlockall: {os.strerror(ctypes.get_errno())}'
+        else:
+            _memory['locked'] = True
+    return _memory['error']
+
+
+def configure_thread(priority: int, cpus: Sequence[int] = (), lock: bool = True,
+                     tid: int = 0) -> RealtimeSetup:
+    """Put thread ``tid`` (0: the calling thread; Linux schedules threads, not processes)
+    on SCHED_FIFO ``priority``, pin it to ``cpus`` and lock the process's memory.
+    ``priority`` 0 changes nothing. Never raises for a refusal: see .refused."""
+    setup = RealtimeSetup(priority=int(priority))
+    if priority <= 0:
+        return setup
+    if not 1 <= priority <= 99:
+        raise ValueError(f'realtime.priority {priority}: allowed 0 (off) or 1..99')
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+        setup.fifo = True
+    except OSError as exc:             # EPERM: no CAP_SYS_NICE, rtprio limit too low
+        setup.refused.append(f'SCHED_FIFO: {exc.strerror}')
+    if cpus:
+        try:
+            os.sched_setaffinity(tid, set(cpus))
+            setup.cpus = tuple(sorted(set(cpus)))
+        except OSError as exc:         # EINVAL: a CPU this machine does not have
+            setup.refused.append(f'CPU affinity {sorted(set(cpus))}: {exc.strerror}')
+    if lock:
+        error = lock_memory()
+        setup.memory_locked = not error
+        if error:
+            setup.refused.append(error)
+    return setup
+
+
+def thread_policy(native_id: int) -> int:
+    """The scheduling policy of a thread (os.SCHED_FIFO, os.SCHED_OTHER, ...)."""
+    return os.sched_getscheduler(native_id)
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+def sleep_until_ns(deadline_ns: int) -> None:
+    """Sleep until CLOCK_MONOTONIC reaches ``deadline_ns`` (clock_nanosleep with
+    TIMER_ABSTIME: an absolute deadline, so a late wake-up never shifts the next one).
+    time.monotonic_ns() is CLOCK_MONOTONIC on Linux. The GIL is released (ctypes)."""
+    ts = _Timespec(deadline_ns // 1_000_000_000, deadline_ns % 1_000_000_000)
+    try:
+        nanosleep = _lib().clock_nanosleep
+    except AttributeError:                       # no clock_nanosleep: relative sleep
+        left = deadline_ns - time.monotonic_ns()
+        if left > 0:
+            time.sleep(left * 1e-9)
+        return
+    while nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ctypes.byref(ts), None) == 4:   # EINTR
+        pass
+
+
+class DeadlineLoop:
+    """Calls ``step(due)`` once per period on the absolute grid t0 + n P (no drift).
+
+    ``due`` is the number of whole periods since t0 at the wake-up: the work owed so far
+    (the plant integrates up to tick ``due``). A pass is late when it starts more than one
+    period after its deadline: a deadline miss. After a miss the loop does not replay the
+    deadlines it slept through; it goes on with the next one still ahead on the grid.
+    ``clock_ns`` and ``sleep_until`` are injectable (tests use a fake clock).
+    """
+
+    def __init__(self, period_ns: int, step: Callable[[int], bool],
+                 clock_ns: Callable[[], int] = time.monotonic_ns,
+                 sleep_until: Callable[[int], None] = sleep_until_ns) -> None:
+        if period_ns <= 0:
+            raise ValueError(f'DeadlineLoop: period {period_ns} ns must be > 0')
+        self.period_ns, self.step = int(period_ns), step
+        self.clock_ns, self.sleep_until = clock_ns, sleep_until
+        self.stop = threading.Event()
+        self.t0_ns: int | None = None
+        self.passes = 0
+        self.deadline_misses = 0
+        self.max_lateness_ns = 0
+        self.deadlines: list[int] | None = None      # kept when a test asks for them
+
+    def run(self, t0_ns: int | None = None) -> None:
+        """Loop until ``step`` returns False or ``stop`` is set."""
+        P = self.period_ns
+        self.t0_ns = self.clock_ns() if t0_ns is None else int(t0_ns)
+        deadline = self.t0_ns + P
+        while not self.stop.is_set():
+            self.sleep_until(deadline)
+            now = self.clock_ns()
+            lateness = now - deadline
+            self.passes += 1
+            self.max_lateness_ns = max(self.max_lateness_ns, lateness)
+            if lateness > P:
+                self.deadline_misses += 1
+            if self.deadlines is not None:
+                self.deadlines.append(deadline)
+            due = (now - self.t0_ns) // P
+            if self.step(due) is False:
+                return
+            # the next deadline of the grid after the one just served and after now
+            deadline = self.t0_ns + (max(deadline - self.t0_ns,
+                                         (self.clock_ns() - self.t0_ns) // P * P) + P)

@@ -1,0 +1,46 @@
+"""Timeouts in order (README "Timeouts"): a recovery fires before the watchdog that would
+break for the same cause; a scenario that orders them otherwise is refused at load."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coil_deploy.core.errors import ScenarioError
+from coil_deploy.core.params.table import load_scenario
+
+R3A = Path(__file__).resolve().parents[1] / 'config' / 'r3a_force_regulation.yaml'
+
+
+def _layer(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / 'extra.yaml'
+    p.write_text('/**:\n  ros__parameters:\n' + text)
+    return p
+
+
+def test_the_reference_scenario_orders_its_timeouts():
+    v = load_scenario([R3A]).values
+    assert 2 * v['lockstep.stall_recovery'] <= v['supervisor.heartbeat_timeout']
+    assert v['supervisor.node_silence'] < v['supervisor.heartbeat_timeout']
+
+
+@pytest.mark.parametrize('text, names', [
+    ('    lockstep:\n      stall_recovery: 0.6\n', ('lockstep.stall_recovery',
+                                                     'supervisor.heartbeat_timeout')),
+    ('    supervisor:\n      heartbeat_timeout: 0.1\n', ('lockstep.stall_recovery',
+                                                          'supervisor.heartbeat_timeout')),
+    ('    supervisor:\n      node_silence: 1.5\n', ('supervisor.node_silence',
+                                                     'supervisor.heartbeat_timeout')),
+])
+def test_timeouts_out_of_order_are_refused(tmp_path, text, names):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario([R3A, _layer(tmp_path, text)])
+    for name in names:
+        assert name in str(err.value)
+
+
+def test_a_stall_recovery_within_half_the_heartbeat_is_taken(tmp_path):
+    v = load_scenario([R3A, _layer(tmp_path, '    lockstep:\n      stall_recovery: 0.5\n')
+                       ]).values
+    assert v['lockstep.stall_recovery'] == 0.5

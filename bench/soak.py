@@ -8,19 +8,20 @@ Runs launch_scripts/bringup.py (recorded, no figures) N times on a short R3-A in
 and M times on R4-A in realtime; every other run of each kind adds 1 mrad FBG noise
 (plant_simulator sensors.fbg_noise, sensors.seed 7). During each run a bystander
 (coil_deploy.ros.bystander) joins the run's domain, subscribes every design.md topic and
-/rosout, and leaves; its QoS mode cycles topic / echo / default / best_available
-(coil_deploy/ros/bystander.py). These scenarios are nominal, so any outcome but
+/rosout, listens 0.4-1 s and leaves, again and again (each time a new DDS participant, 0.3 s
+apart) from start-up until the graph has gone; its QoS mode cycles topic / echo / default /
+best_available (coil_deploy/ros/bystander.py). These scenarios are nominal, so any outcome but
 'completed' (a break, even one after the procedure's end, a failure, a timeout) is an
 unexpected break. Writes OUT/results.json (every run: outcome, break reason, wall time,
-when the bystander joined and left in run time) and prints a table; OUT/runs/<run>/ keeps
+the bystander's joins, those wholly inside the run, the first ERROR of the logs and the
+bystander's last join / subscribe / leave before it) and prints a table; OUT/runs/<run>/ keeps
 each run's logs, summary.json and bystander.json (the bag only for unexpected breaks, or
 with --keep-bags). Exit 0 when there was no unexpected break, 1 otherwise, 2 bad option.
 
-When a run starts is not visible from outside (bringup is silent on a pipe), so the join
-time is planned from the start-up delay and run length measured on the previous runs (the
-bystander's first sensor sample: its stamp and arrival), and checked afterwards: a run
-counts as 'joined mid-run' when the first and last sensor samples the bystander received
-lie strictly inside the recorded run.
+When a run starts is not visible from outside (bringup is silent on a pipe), hence the
+repeated joins; a join counts as inside the run when the first and last sensor samples it
+received lie strictly inside the recorded run (the sensor topic is volatile: a join gets
+no history), and the table says how many runs had one.
 """
 
 from __future__ import annotations
@@ -206,10 +207,11 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
         shutil.rmtree(rdir)
     rdir.mkdir(parents=True)
     sim_s = simulated_duration(run['files'])
-    startup, run_wall = timing.estimate(run['kind'], sim_s)
-    # join in the first half of the run, leave before its end (both discovery events)
-    join_after = startup + run_wall * rng.uniform(0.15, 0.45)
-    stay = run_wall * 0.35
+    startup, _ = timing.estimate(run['kind'], sim_s)
+    # first join during start-up, then join and leave again and again until the graph has
+    # gone: several joins and leaves fall inside the procedure whatever its timing
+    join_after = startup * rng.uniform(0.3, 0.7)
+    stay = rng.uniform(0.4, 1.0)
     limit = run_timeout if run_timeout is not None else 20.0 * sim_s + 90.0
     domain = claim_domain_id()                 # held by this process until released
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -222,10 +224,12 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
         argv.append('--realtime')
     bys_argv = [sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics', 'all',
                 '/rosout', '--qos', run['qos'], '--join-after', f'{join_after:.3f}',
-                '--stay', f'{stay:.3f}', '--poll-graph', '1']
+                '--stay', f'{stay:.3f}', '--pause', '0.3', '--repeat', '500', '--until-idle',
+                '--poll-graph', '1']
     record = {'name': run['name'], 'kind': run['kind'], 'noise_rad': run['noise'],
               'bystander_qos': run['qos'], 'domain_id': domain,
-              'planned_join_after_s': round(join_after, 3), 'planned_stay_s': round(stay, 3)}
+              'bystander_first_join_after_s': round(join_after, 3),
+              'bystander_stay_s': round(stay, 3)}
     record['load_before'] = round(os.getloadavg()[0], 2)
     launched = time.monotonic()
     with open(rdir / 'bringup.out', 'w') as o, open(rdir / 'bringup.err', 'w') as e:
@@ -244,7 +248,7 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
         timed_out = True
         stop(proc)
     try:
-        bys.wait(timeout=max(5.0, join_after + stay + 30.0 - (time.monotonic() - launched)))
+        bys.wait(timeout=max(5.0, join_after + 30.0 - (time.monotonic() - launched)))
     except subprocess.TimeoutExpired:
         stop(bys, grace=5.0)
     release_domain_id(domain)
@@ -279,25 +283,42 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
     record['bystander_topics_heard'] = sum(1 for n in report.get('counts', {}).values() if n)
     span = bag_span(rdir / 'run' / 'bag')
     seen = report.get('topics', {}).get(TIMING_TOPIC, {})
+    visits = report.get('visits', [])
+    record['bystander_visits'] = len(visits)
     record['bystander_first_sample_s'] = record['bystander_last_sample_s'] = None
-    record['joined_mid_run'] = False
+    record['visits_inside_run'] = 0
     if span and seen.get('first_stamp') is not None:
         first, last = seen['first_stamp'] - span[0], seen['last_stamp'] - span[0]
         record['bystander_first_sample_s'] = round(first, 4)      # run time
         record['bystander_last_sample_s'] = round(last, 4)
-        record['joined_mid_run'] = 0.0 < first and last < span[1] - span[0]
+        # a visit wholly inside: joined after the start (its first sensor sample is a later
+        # one: the topic is volatile) and left before the end
+        record['visits_inside_run'] = sum(
+            1 for v in visits if TIMING_TOPIC in v.get('stamps', {})
+            and span[0] < v['stamps'][TIMING_TOPIC][0]
+            and v['stamps'][TIMING_TOPIC][1] < span[1])
         rtf = record['real_time_factor']
         if rtf:
             timing.learn(run['kind'], seen['first_arrival'] - first / rtf - launched, rtf)
     elif record['real_time_factor']:
         timing.learn(run['kind'], None, record['real_time_factor'])
-    # the first error of the run against the bystander's visits (s; < 0: before it)
+    record['joined_mid_run'] = record['visits_inside_run'] > 0
+    # the first error of the run against the bystander's last join / subscribe / leave
+    # before it (s after it), and whether the bystander was on the domain then
     err = first_error(rdir / 'run' / 'logs')
     record['first_error'] = err[1] if err else None
-    visits = report.get('visits', [])
     if err and visits:
-        record['first_error_after_join_s'] = round(err[0] - visits[0]['joined_wall'], 3)
-        record['first_error_after_leave_s'] = round(err[0] - visits[-1]['left_wall'], 3)
+        events = [(v[f'{k}_wall'], f'{k} {i}') for i, v in enumerate(visits)
+                  for k in ('joined', 'subscribed', 'left') if f'{k}_wall' in v]
+        before = [e for e in events if e[0] <= err[0]]
+        if before:
+            t, what = max(before)
+            record['first_error_after'] = {'event': what, 's': round(err[0] - t, 3)}
+        else:
+            record['first_error_after'] = {'event': 'none (before the first join)',
+                                           's': round(err[0] - min(events)[0], 3)}
+        record['bystander_on_domain_at_error'] = any(
+            v['joined_wall'] <= err[0] <= v.get('left_wall', float('inf')) for v in visits)
     bag = rdir / 'run' / 'bag'
     if not record['unexpected'] and bag.exists() and not getattr(run_one, 'keep_bags', False):
         shutil.rmtree(bag)
@@ -305,7 +326,8 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
 
 
 def table(records: list[dict]) -> str:
-    rows = [('group', 'runs', 'completed', 'unexpected', 'mid-run joins', 'wall median s')]
+    rows = [('group', 'runs', 'completed', 'unexpected', 'runs w/ join inside', 'joins inside',
+             'wall median s')]
     groups: dict[str, list[dict]] = {}
     for r in records:
         groups.setdefault(f"{r['kind']} {'noise' if r['noise_rad'] else 'no noise'}",
@@ -316,6 +338,7 @@ def table(records: list[dict]) -> str:
                                                for r in rs)),
                      str(sum(r['unexpected'] for r in rs)),
                      str(sum(r['joined_mid_run'] for r in rs)),
+                     str(sum(r['visits_inside_run'] for r in rs)),
                      f"{statistics.median(r['wall_s'] for r in rs):.1f}" if rs else '-'))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return '\n'.join('  '.join(c.ljust(w) for c, w in zip(row, widths)) for row in rows)
@@ -340,12 +363,12 @@ def main(argv=None) -> int:
         r = run_one(run, out, timing, rng, args.run_timeout)
         records.append(r)
         print(f"[{i + 1}/{len(runs)}] {r['name']}: {r['outcome']} (exit {r['exit_code']}), "
-              f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']}: "
-              f"{r['bystander_messages']} msgs, samples t = {r['bystander_first_sample_s']}"
-              f"..{r['bystander_last_sample_s']} s"
+              f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']}: {r['bystander_visits']} "
+              f"joins ({r['visits_inside_run']} inside the run), {r['bystander_messages']} msgs"
               + (f"; UNEXPECTED: {r['reason']}" if r['unexpected'] else '')
-              + (f" [{r['first_error_after_join_s']:+.3f} s from the join]"
-                 if r.get('first_error_after_join_s') is not None else ''), flush=True)
+              + (f" [{r['first_error_after']['s']:.3f} s after bystander "
+                 f"{r['first_error_after']['event']}]" if r.get('first_error_after') else ''),
+              flush=True)
         (out / 'results.json').write_text(json.dumps(results(args, records, skipped, t0),
                                                      indent=2) + '\n')
     res = results(args, records, skipped, t0)
@@ -369,7 +392,8 @@ def results(args, records, skipped, t0) -> dict:
             # the reason up to its first ':' (the rule), with the full texts per run below
             'unexpected_reasons': dict(Counter(str(r['reason']).split(':')[0]
                                                for r in unexpected)),
-            'joined_mid_run': sum(r['joined_mid_run'] for r in records),
+            'runs_with_a_join_inside': sum(r['joined_mid_run'] for r in records),
+            'joins_inside_runs': sum(r['visits_inside_run'] for r in records),
             'bystander_heard_nothing': [r['name'] for r in records
                                         if not r['bystander_messages']],
             'wall_time_s': round(time.monotonic() - t0, 1),

@@ -3,6 +3,7 @@
 
     python launch_scripts/bringup.py --scenario config/r4a_deployment.yaml --out runs/x
         [--scenario override.yaml ...] [--realtime] [--no-record] [--no-report]
+        [--rt-priority N] [--composed [all|plant-apart]]
 
 Starts every node as its own process (the executables `ros2 run coil_deploy <node>`
 runs), waits until the graph is connected, starts the plant, records every design.md
@@ -11,6 +12,9 @@ breaks, shuts every process down, and writes OUT/summary.json and OUT/report/.
 Exit codes: 0 completed, 3 break issued, 2 invalid scenario, 1 other failure.
 DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); a free
 ROS_DOMAIN_ID is picked unless one is set. Ctrl-C stops the graph and keeps the bag.
+--rt-priority N puts every node's loop threads on SCHED_FIFO N (README, real-time);
+--composed runs the nodes in one `container` process (all) or all but the plant in one
+(plant-apart), each still its own node.
 """
 
 from __future__ import annotations
@@ -34,6 +38,13 @@ def parse_args(argv=None):
     ap.add_argument('--realtime', action='store_true', help='wall-clock mode')
     ap.add_argument('--no-record', action='store_true', help='record no bag')
     ap.add_argument('--no-report', action='store_true', help='skip the figures')
+    ap.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                    help='SCHED_FIFO priority 1..99 of every node loop thread, memory '
+                         'locked (realtime.priority); 0: off (default)')
+    ap.add_argument('--composed', nargs='?', const='all', default=None,
+                    choices=('all', 'plant-apart'),
+                    help='run the nodes composed in one container process: all (default) '
+                         'or plant-apart (the plant in its own process)')
     ap.add_argument('--timeout', type=float, default=None,
                     help='wall-time limit in s (default: 20 x the scenario duration + 60)')
     return ap.parse_args(argv)
@@ -41,6 +52,10 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not 0 <= args.rt_priority <= 99:
+        print(f'error: --rt-priority {args.rt_priority}: allowed 0 (off) to 99',
+              file=sys.stderr)
+        return EXIT_INVALID
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from coil_deploy.app.orchestration import claim_domain_id
     given = os.environ.get('ROS_DOMAIN_ID')
@@ -60,7 +75,8 @@ def main(argv=None) -> int:
         return EXIT_INVALID
     from coil_deploy.app.orchestration import GraphRun
     run = GraphRun(scenario, [Path(p) for p in args.scenario], out,
-                   realtime=args.realtime, record=not args.no_record)
+                   realtime=args.realtime, record=not args.no_record,
+                   rt_priority=args.rt_priority, composed=args.composed)
     interrupted = threading.Event()
 
     def on_signal(signum, frame):

@@ -219,6 +219,27 @@ class Collector:
         while not self.stop:
             self.executor.spin_once(timeout_sec=0.05)
 
+    def lifecycle(self, node: str, what: str, timeout: float = 60.0):
+        """Call /node/get_state ('get') or /node/change_state (a transition label) through
+        the standard lifecycle services, as `ros2 lifecycle` does; returns the state label
+        (get) or whether the transition succeeded."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
+        if what == 'get':
+            client = self.node.create_client(GetState, f'/{node}/get_state')
+            request = GetState.Request()
+        else:
+            client = self.node.create_client(ChangeState, f'/{node}/change_state')
+            request = ChangeState.Request()
+            request.transition.id = getattr(Transition, f'TRANSITION_{what.upper()}')
+        assert client.wait_for_service(timeout_sec=timeout), f'/{node}: no lifecycle service'
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        result = future.result()
+        return result.current_state.label if what == 'get' else result.success
+
     def close(self):
         self.stop = True
         self.thread.join(2)
@@ -243,6 +264,14 @@ def test_node_alone_against_replayed_bag(node, tmp_path):
                                                                      node),
                             env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
+        # A managed node started alone waits unconfigured, with no endpoints; driven
+        # through its standard lifecycle services it configures, then activates
+        assert collector.lifecycle(node, 'get') == 'unconfigured'
+        assert all(collector.node.count_publishers(t) == 0 for t in OUTPUTS[node])
+        assert collector.lifecycle(node, 'configure') is True
+        assert collector.lifecycle(node, 'get') == 'inactive'
+        assert collector.lifecycle(node, 'activate') is True
+        assert collector.lifecycle(node, 'get') == 'active'
         # volatile outputs reach only matched readers: wait for the node's publishers
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not all(

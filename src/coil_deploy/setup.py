@@ -39,6 +39,7 @@ setup(
             'coil_deploy_simulate = coil_deploy.app.simulate:main',
             'coil_deploy_report = coil_deploy.analysis.figures:main',
             'start_plant = coil_deploy.app.start_plant:main',
+            'container = coil_deploy.ros.container:main',
         ],
     },
 )

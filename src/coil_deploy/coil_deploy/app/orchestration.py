@@ -17,7 +17,7 @@ from typing import Sequence
 
 from coil_deploy.app.progress import Progress
 from coil_deploy.contract.exit_codes import EXIT_BREAK, EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID
-from coil_deploy.contract.graph import WIRING, launches
+from coil_deploy.contract.graph import NODE_NAMES, WIRING, launches
 
 CONNECT_TIMEOUT_S = 60.0
 SETTLE_S = 1.0
@@ -71,9 +71,14 @@ STOP_TIMEOUT_S = 20.0
 
 class GraphRun:
     def __init__(self, scenario, scenario_files: Sequence[Path], out: Path,
-                 realtime: bool = False, record: bool = True) -> None:
+                 realtime: bool = False, record: bool = True, rt_priority: int = 0,
+                 composed: str | None = None) -> None:
         self.scenario, self.files, self.out = scenario, list(scenario_files), Path(out)
         self.realtime, self.record = realtime, record
+        # issue 13: SCHED_FIFO priority of every node (0: off); composition (graph.py)
+        self.rt_priority, self.composed = rt_priority, composed
+        self.hosts: dict[str, str] = {}     # node -> the process (executable) running it
+        self.resident_kib: dict[str, int] = {}
         self.procs: dict[str, subprocess.Popen] = {}
         self.lost: dict[str, int] = {}
         self.context = None
@@ -87,12 +92,29 @@ class GraphRun:
         logs = self.out / 'logs'
         logs.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        for launch in launches(self.files, self.realtime, self.record):
+        for launch in launches(self.files, self.realtime, self.record, self.rt_priority,
+                               self.composed):
+            self.hosts.update({n: launch.executable for n in launch.runs()})
             log = open(logs / f'{launch.executable}.log', 'w')
             self.procs[launch.executable] = subprocess.Popen(
                 launch.argv, stdout=log, stderr=subprocess.STDOUT, env=env,
                 start_new_session=True)
             log.close()
+
+    def _sample_resident(self, every_s: float = 1.0) -> None:
+        """VmRSS of every node process (/proc/<pid>/status), once a second: the last
+        sample, near the end of the run, is summary.json's resident_mb."""
+        now = time.monotonic()
+        if now - getattr(self, '_rss_at', 0.0) < every_s:
+            return
+        self._rss_at = now
+        for name, p in self.procs.items():
+            try:
+                with open(f'/proc/{p.pid}/status', encoding='ascii') as f:
+                    kib = next(int(line.split()[1]) for line in f if line.startswith('VmRSS:'))
+            except (OSError, StopIteration, ValueError):
+                continue                   # exited: keep its last sample
+            self.resident_kib[name] = kib
 
     def _dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
@@ -171,6 +193,16 @@ class GraphRun:
     def _connected(self) -> bool:
         return not self.missing()
 
+    def transition_all(self, transition: str, timeout: float) -> str | None:
+        """Drive every node of the graph through ``transition``, in NODE_NAMES order (the
+        plant last: every subscriber of its /clock and sensors is active before it);
+        None on success, else which node refused and why."""
+        for name in NODE_NAMES:
+            problem = self.monitor.lifecycle(name, transition, timeout)
+            if problem:
+                return problem
+        return None
+
     def execute(self, interrupted: threading.Event, timeout: float | None = None) -> Result:
         v = self.scenario.values
         duration = v['scenario.duration'] + v['sim.post_break_duration']
@@ -179,6 +211,15 @@ class GraphRun:
         self._start_processes()
         self._start_ros()
         t0 = time.monotonic()
+        # Managed start-up (ros/managed.py): configure every node, wait until every
+        # endpoint of the wiring is matched, then activate them, plant last
+        problem = self.transition_all('configure', CONNECT_TIMEOUT_S)
+        if problem:
+            dead = self._dead()
+            if dead:
+                return self._early_exit(res, dead)
+            res.failed, res.message = True, f'lifecycle: {problem}'
+            return res
         while not self._connected():
             dead = self._dead()
             if dead:
@@ -190,6 +231,10 @@ class GraphRun:
                 return res
             time.sleep(0.05)
         time.sleep(SETTLE_S)               # let every reader/writer pair match
+        problem = self.transition_all('activate', CONNECT_TIMEOUT_S)
+        if problem:
+            res.failed, res.message = True, f'lifecycle: {problem}'
+            return res
         if not self.monitor.start_plant():
             res.failed, res.message = True, 'the plant refused to start'
             return res
@@ -198,8 +243,9 @@ class GraphRun:
         try:
             while not self.monitor.finished.is_set():
                 progress(self.monitor.sim_time)
+                self._sample_resident()
                 dead = self._dead()
-                if 'plant_simulator' in dead:
+                if self.hosts.get('plant_simulator', 'plant_simulator') in dead:
                     res.failed = True
                     res.message = 'the plant exited during the run: ' + ', '.join(
                         f'{n} (exit {c}: {self._log_tail(n, 1)})' for n, c in dead.items())
@@ -310,6 +356,16 @@ class GraphRun:
                  'failure': res.message if res.failed else None,
                  'lost_nodes': dict(self.lost),
                  'killed_at_stop': list(getattr(self, 'killed', []))}
+        extra['processes'] = {exe: [n for n, h in self.hosts.items() if h == exe]
+                              for exe in self.procs}
+        extra['rt_priority'] = self.rt_priority
+        if self.resident_kib:
+            extra['resident_mb'] = {'total': round(sum(self.resident_kib.values()) / 1024, 1),
+                                    'per_process': {n: round(k / 1024, 1) for n, k in
+                                                    self.resident_kib.items()}}
+        setup = (getattr(self.monitor, 'plant_report', None) or {}).get('realtime_setup')
+        if setup:
+            extra['plant_loop_setup'] = setup
         published = self.published_messages()
         if published:
             extra['published_messages'] = published

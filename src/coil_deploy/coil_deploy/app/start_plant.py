@@ -63,9 +63,16 @@ class AttachedGraphRun(GraphRun):
         self._start_ros()
         t0 = time.monotonic()
         next_report = t0 + 5.0
+        # Managed start-up: configure all, wait until matched, activate all (plant last)
+        problem = self.transition_all('configure', timeout)
+        if problem:
+            return [problem]
         while True:
             missing = self.missing()
             if not missing:
+                problem = self.transition_all('activate', timeout)
+                if problem:
+                    return [problem]
                 self._watching = True
                 return []
             now = time.monotonic()

@@ -56,20 +56,38 @@ WIRING: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 
 @dataclass(frozen=True)
 class NodeLaunch:
-    executable: str
+    executable: str          # also the process's log name (logs/<executable>.log)
     argv: tuple[str, ...]
+    nodes: tuple[str, ...] = ()     # the nodes it runs (a container: several)
+
+    def runs(self) -> tuple[str, ...]:
+        return self.nodes or (self.executable,)
+
+
+# Composition (ros/container.py): which nodes share a process. 'all': the six in one
+# container; 'plant-apart': the controllers, supervisor and operator in one, the plant
+# (the 1 kHz loop) in its own process.
+CONTAINER = 'container'
+COMPOSITIONS: dict[str, tuple[tuple[str, ...], ...]] = {
+    'all': (NODE_NAMES,),
+    'plant-apart': (tuple(n for n in NODE_NAMES if n != 'plant_simulator'),
+                    ('plant_simulator',)),
+}
 
 
 def ros_arguments(scenario_files: Sequence[str | Path], realtime: bool,
-                  node: str = '', recorded: bool = False) -> list[str]:
+                  node: str = '', recorded: bool = False, rt_priority: int = 0) -> list[str]:
     """--ros-args for a node: the scenario files in order and the time mode. Every node
-    runs on sim time in lockstep except the plant, which publishes it."""
+    runs on sim time in lockstep except the plant, which publishes it. ``rt_priority``
+    > 0: realtime.priority (SCHED_FIFO, ros/realtime.py)."""
     args = ['--ros-args']
     for f in scenario_files:
         args += ['--params-file', str(Path(f).resolve())]
     sim_time = not realtime and node != 'plant_simulator'
     args += ['-p', f'use_sim_time:={"true" if sim_time else "false"}',
              '-p', f'realtime:={"true" if realtime else "false"}']
+    if rt_priority:
+        args += ['-p', f'realtime.priority:={int(rt_priority)}']
     if recorded and node == 'plant_simulator' and not realtime:
         args += ['-p', f'sim.recorder_lag:={RECORDER_LAG_S}']     # lose nothing: wait
     return args
@@ -89,11 +107,42 @@ def executable_command(name: str) -> list[str]:
     found = shutil.which(name)
     if found:
         return [found]
-    return [sys.executable, '-m', f'{PACKAGE}.nodes.{name}']
+    module = 'ros.container' if name == CONTAINER else f'ros.nodes.{name}'
+    return [sys.executable, '-m', f'{PACKAGE}.{module}']
+
+
+def container_arguments(nodes: Sequence[str], scenario_files: Sequence[str | Path],
+                        realtime: bool, recorded: bool = False,
+                        rt_priority: int = 0) -> list[str]:
+    """The container's arguments for ``nodes``: --nodes, then what differs for one node
+    from the shared --ros-args as --param NODE:NAME:=VALUE (the same parameters each gets
+    as its own process), then the shared --ros-args."""
+    shared = ros_arguments(scenario_files, realtime, '', recorded, rt_priority)
+    args = ['--nodes', ','.join(nodes)]
+    for node in nodes:
+        own = ros_arguments(scenario_files, realtime, node, recorded, rt_priority)
+        rules = [own[i + 1] for i, a in enumerate(own[:-1]) if a == '-p']
+        args += [x for rule in rules if rule not in shared for x in ('--param',
+                                                                     f'{node}:{rule}')]
+    return args + shared
 
 
 def launches(scenario_files: Sequence[str | Path], realtime: bool,
-             recorded: bool = False) -> list[NodeLaunch]:
-    return [NodeLaunch(name, tuple(executable_command(name)
-                                   + ros_arguments(scenario_files, realtime, name, recorded)))
-            for name in NODE_NAMES]
+             recorded: bool = False, rt_priority: int = 0,
+             composed: str | None = None) -> list[NodeLaunch]:
+    """The processes of the graph in start order: one per node, or (``composed``, a key
+    of COMPOSITIONS) the containers and the nodes left alone."""
+    if composed is not None and composed not in COMPOSITIONS:
+        raise ValueError(f'composition {composed!r}: one of {", ".join(COMPOSITIONS)}')
+    groups = COMPOSITIONS[composed] if composed else tuple((n,) for n in NODE_NAMES)
+    out = []
+    for i, group in enumerate(groups):
+        if len(group) == 1:
+            name = group[0]
+            out.append(NodeLaunch(name, tuple(executable_command(name) + ros_arguments(
+                scenario_files, realtime, name, recorded, rt_priority))))
+            continue
+        label = CONTAINER if i == 0 else f'{CONTAINER}_{i}'
+        out.append(NodeLaunch(label, tuple(executable_command(CONTAINER) + container_arguments(
+            group, scenario_files, realtime, recorded, rt_priority)), nodes=tuple(group)))
+    return out

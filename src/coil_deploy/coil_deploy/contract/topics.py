@@ -82,3 +82,14 @@ FRAME_BASE = 'catheter_base'
 # Not recorded: the recorder's own progress (std_msgs/Header, stamp = newest /clock it
 # wrote), which the lockstep plant uses for flow control when a run is recorded.
 RECORDER_PROGRESS = Topic('/recorder/progress', 'std_msgs/msg/Header', COMMAND)
+
+# Writer identity (core/safety/writers.py, ros/writers.py): a foreign writer on one of
+# these (the sensors, the per-tick commands and node outputs of the control loop, the
+# safety state) is a ``foreign_publisher`` break; on the other inputs it is dropped and
+# reported only.
+SAFETY_RELEVANT = frozenset(t.name for t in TOPICS if t.role in (SENSOR, COMMAND)
+                            or t.name.startswith('/safety/'))
+# Process bonds (ros/bond.py): abstract Unix sockets named after the domain and the role
+# of the process that serves them; a client sees EOF the moment that process is gone.
+BOND_PLANT = 'plant_simulator'
+BOND_ORCHESTRATOR = 'orchestrator'

@@ -17,17 +17,18 @@ A topic may carry its own QoS as ``/topic:mode``; modes: ``topic`` its role's pr
 contract/topics.py (reliable; transient local for node outputs: the writer re-sends its
 history to the newcomer; no liveliness lease requested, so it matches lockstep and
 realtime writers), ``echo`` what ``ros2 topic echo`` does (sensor_data, made reliable /
-transient local when every publisher discovered within 2 s is), ``default`` rclpy's default
-(reliable, volatile, keep last 10), ``best_available`` rclpy's qos_profile_best_available
-(resolved when the subscription is made: in a participant that has just joined, before it
-has discovered the writers; the writers then refuse it, incompatible LIVELINESS, and each
-logs a warning), ``sensor_data`` best effort. ``all`` subscribes every topic of design.md.
+transient local when every publisher discovered within 2 s of the join is), ``default``
+rclpy's default (reliable, volatile, keep last 10), ``best_available`` rclpy's
+qos_profile_best_available (resolved when the subscription is made: in a participant that
+has just joined, before it has discovered the writers; the writers then refuse it,
+incompatible LIVELINESS, and each logs a warning), ``sensor_data`` best effort. ``all``
+subscribes every topic of design.md.
 
 Prints one JSON line on stdout: per topic the messages received, the first and last stamp
 (s; sim time in lockstep) and arrival (time.monotonic, comparable between processes of this
 machine); per join, when it joined, subscribed and left (monotonic, and time.time as the
 ROS log stamps), what it received and the stamps it saw. Exit 0; 2 for a bad option or a
-topic whose type is neither in design.md nor seen on the graph within max(--stay, 5 s).
+topic whose type is neither in design.md nor seen on the graph in any join.
 The domain is the environment's ROS_DOMAIN_ID: the same as the graph it watches.
 """
 
@@ -99,9 +100,8 @@ def profile_for(topic: str, mode: str, publishers=()):
     return profile
 
 
-def _publishers(node, topic: str, executor, wait: float):
-    """The topic's publishers as discovered within ``wait`` s ('echo' mode)."""
-    deadline = time.monotonic() + wait
+def _publishers(node, topic: str, executor, deadline: float):
+    """The topic's publishers as discovered until ``deadline`` (monotonic; 'echo' mode)."""
     while True:
         found = node.get_publishers_info_by_topic(topic)
         if found or time.monotonic() >= deadline:
@@ -158,9 +158,10 @@ def _resolve_type(node, topic: str, executor, deadline: float) -> str | None:
 
 
 def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
-          tallies: dict[str, Tally]) -> dict:
+          tallies: dict[str, Tally], types: dict[str, str]) -> dict:
     """One join: a new context (a new DDS participant), a node, its subscriptions; listen
-    for ``stay`` s; leave cleanly. Returns the join's record, with what it received."""
+    for ``stay`` s; leave cleanly. Returns the join's record, with what it received.
+    ``types``: the type names of topics outside design.md found so far (filled here)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from coil_deploy.ros.common import message_class
@@ -175,18 +176,20 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         unresolved = []
+        # one wait for discovery per join, shared by the topics ('echo', other types)
+        deadline = time.monotonic() + ECHO_DISCOVERY_S
         for topic, mode in topics:
-            type_name = BY_NAME[topic].type if topic in BY_NAME else \
-                _resolve_type(node, topic, executor, record['joined'] + max(stay, 5.0))
+            type_name = BY_NAME[topic].type if topic in BY_NAME else types.get(topic) or \
+                _resolve_type(node, topic, executor, max(deadline, record['joined'] + stay))
             if type_name is None:
                 unresolved.append(topic)
                 continue
+            types.setdefault(topic, type_name)
 
             def take(msg, _all=tallies[topic], _mine=mine[topic]):
                 _all(msg)
                 _mine(msg)
-            pubs = _publishers(node, topic, executor, ECHO_DISCOVERY_S) if mode == 'echo' \
-                else ()
+            pubs = _publishers(node, topic, executor, deadline) if mode == 'echo' else ()
             node.create_subscription(message_class(type_name), topic, take,
                                      profile_for(topic, mode, pubs), raw=raw)
         record['subscribed'] = time.monotonic()
@@ -269,19 +272,24 @@ def main(argv=None) -> int:
     import coil_deploy.ros.common  # noqa: F401
     started = _T0
     time.sleep(max(0.0, _T0 + args.join_after - time.monotonic()))   # then join: mid-run
-    visits = []
-    for i in range(args.repeat):
-        if i:
-            time.sleep(args.pause)
-        visits.append(visit(topics, args.stay, args.raw, args.poll_graph, name, tallies))
-        seen = [any(v.get('publishers', {}).values()) for v in visits]
-        if args.until_idle and not seen[-1] and any(seen):
-            break
-    unresolved = sorted({t for v in visits for t in v.pop('unresolved', [])})
+    visits, types, interrupted = [], {}, False
+    try:
+        for i in range(args.repeat):
+            if i:
+                time.sleep(args.pause)
+            visits.append(visit(topics, args.stay, args.raw, args.poll_graph, name, tallies,
+                                types))
+            seen = [any(v.get('publishers', {}).values()) for v in visits]
+            if args.until_idle and not seen[-1] and any(seen):
+                break
+    except KeyboardInterrupt:           # stopped from outside: the visit left; report
+        interrupted = True
+    # unresolved: never found in any join (a join after the graph has gone finds nothing)
+    unresolved = sorted({t for v in visits for t in v.pop('unresolved', [])} - set(types))
     print(json.dumps({'bystander': name, 'pid': os.getpid(),
                       'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
                       'started': started, 'visits': visits,
-                      'qos': dict(topics), 'raw': args.raw,
+                      'qos': dict(topics), 'raw': args.raw, 'interrupted': interrupted,
                       'counts': {t: tl.count for t, tl in tallies.items()},
                       'topics': {t: tl.as_dict() for t, tl in tallies.items()},
                       'unresolved': unresolved}), flush=True)

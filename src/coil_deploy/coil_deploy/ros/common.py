@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -185,6 +185,12 @@ def make_executor():
 def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
     """Jazzy main(): init, build (refuse bad parameters with exit 2), spin, clean shutdown
     on SIGINT/SIGTERM (rclpy's signal handlers raise ExternalShutdownException)."""
+    return run_nodes(name, [factory], args)
+
+
+def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args=None) -> int:
+    """run_node for one process holding several nodes (ros/container.py: composition),
+    each its own rclpy Node, all on one executor; ``name`` names the process."""
     # rclpy's own handler shuts the context down on SIGINT/SIGTERM, which ends the spin
     # loop; Python's default KeyboardInterrupt on top of it would land inside whatever
     # callback runs at that moment (a 10 ms watchdog timer) and be logged as FATAL.
@@ -229,20 +235,26 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
     except rclpy.impl.implementation_singleton.rclpy_implementation.RCLError as exc:
         print(f'{name}: refusing to start: {exc}', file=sys.stderr, flush=True)
         return EXIT_INVALID
-    node = None
+    nodes: list[Node] = []
     stopped = False
     counts = count_publications()
     try:
         try:
-            node = factory()
+            for factory in factories:
+                nodes.append(factory())
+                nodes[-1].__dict__['stop_event'] = stop    # a lost orchestrator ends it
         except ScenarioError as exc:
             print(f'{name}: refusing to start: {exc}', file=sys.stderr, flush=True)
             return EXIT_INVALID
         executor = make_executor()
-        executor.add_node(node)
-        start = getattr(node, 'on_start', None)
-        if start:
-            start()
+        for node in nodes:
+            executor.add_node(node)
+        for node in nodes:
+            apply_realtime(node)                # this thread spins the executor
+        for node in nodes:
+            start = getattr(node, 'on_start', None)
+            if start:
+                start()
         try:
             # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 in a process's main
             # thread neither delivers across processes nor returns on SIGINT (measured).
@@ -252,17 +264,21 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
             pass
         finally:
             executor.shutdown()
-        flush_publishers(node, counts)
+        for node in nodes:
+            stop_loops = getattr(node, 'stop_loops', None)     # its own threads (the plant)
+            if stop_loops:
+                stop_loops()
+        flush_publishers(nodes, counts)
         stopped = True
         return 0
     finally:
-        if node is not None:
-            on_exit = getattr(node, 'on_shutdown', None)
+        for node in nodes:
+            on_exit = getattr(node, 'on_exit', None)
             if on_exit:
                 on_exit()
 
         def teardown():
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown()
         if not stopped:
@@ -279,6 +295,26 @@ def run_node(name: str, factory: Callable[[], Node], args=None) -> int:
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)
+
+
+def apply_realtime(node: Node) -> None:
+    """realtime.priority > 0: the calling thread (the one spinning the executor) on
+    SCHED_FIFO, pinned to realtime.cpu if set, memory locked (ros/realtime.py); what the
+    OS refuses: one warning, and the node runs on at normal priority."""
+    if not node.has_parameter('realtime.priority'):
+        return
+    priority = node.get_parameter('realtime.priority').value
+    if not priority:
+        return
+    from coil_deploy.ros.realtime import configure_thread, warning_once
+    cpu = node.get_parameter('realtime.cpu').value if node.has_parameter('realtime.cpu') \
+        else -1
+    setup = configure_thread(priority, () if cpu < 0 else (cpu,))
+    warning = warning_once(setup)
+    if warning:
+        node.get_logger().warning(warning)
+    elif not setup.refused:
+        node.get_logger().info(f'executor thread: {setup.describe()}')
 
 
 def _stop_on_signals():
@@ -300,6 +336,7 @@ class PublicationCounts(dict):
         super().__init__()
         self.repeats: dict[str, int] = {}
         self.repeating = False
+        self.by_node: dict[str, dict[str, int]] = {}    # composed: node -> topic -> n
 
 
 def count_publications() -> PublicationCounts:
@@ -312,10 +349,14 @@ def count_publications() -> PublicationCounts:
         pub = create(self, *args, **kwargs)
         topic, publish = pub.topic_name, pub.publish
 
+        own = counts.by_node.setdefault(self.get_name(), {})
+
         def counted(msg):
             publish(msg)
             book = counts.repeats if counts.repeating else counts
             book[topic] = book.get(topic, 0) + 1
+            if not counts.repeating:
+                own[topic] = own.get(topic, 0) + 1
         pub.publish = counted
         return pub
     Node.create_publisher = create_publisher
@@ -342,7 +383,8 @@ class repeating:
             self.counts.repeating = False
 
 
-def flush_publishers(node: Node, counts: PublicationCounts, timeout: float = 2.0) -> None:
+def flush_publishers(node: Node | Sequence[Node], counts: PublicationCounts,
+                     timeout: float = 2.0) -> None:
     """Before exiting: wait until every reliable reader (the recorder) has acknowledged
     what was published, so a stopped run loses nothing; then say what was published
     (one JSON line, which tests compare with the bag)."""
@@ -351,17 +393,20 @@ def flush_publishers(node: Node, counts: PublicationCounts, timeout: float = 2.0
     from rclpy.duration import Duration
     unacked = []
     deadline = time.monotonic() + timeout      # shared: a reader that left never acks
-    for pub in node.publishers:
+    nodes = [node] if isinstance(node, Node) else list(node)
+    for pub in (p for n in nodes for p in n.publishers):
         try:
             left = max(0.01, deadline - time.monotonic())
             if not pub.wait_for_all_acked(Duration(seconds=left)):
                 unacked.append(pub.topic_name)
         except Exception:                       # context already gone: nothing to wait for
             unacked.append(pub.topic_name)
-    print('published messages: ' + json.dumps({'counts': dict(counts),
-                                                'repeats': counts.repeats,
-                                                'unacknowledged': sorted(set(unacked))},
-                                               sort_keys=True), flush=True)
+    report = {'counts': dict(counts), 'repeats': counts.repeats,
+              'unacknowledged': sorted(set(unacked))}
+    if len(nodes) > 1:                          # composed: what each node published
+        report['by_node'] = {n.get_name(): counts.by_node.get(n.get_name(), {})
+                             for n in nodes}
+    print('published messages: ' + json.dumps(report, sort_keys=True), flush=True)
 
 
 def message_class(type_name: str):
@@ -375,17 +420,28 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     """Subscribe with the topic's type and QoS, taking the wire bytes (raw): the node
     decodes the few fields it needs (cdr.read_*), cheaper than rclpy message objects.
     ``on_liveliness(topic, event)``: called when a writer's liveliness changes."""
-    kwargs = {}
+    # Writer identity (ros/writers.py): a sample is used only while every publisher of
+    # the topic is one the wiring allows; the matched event re-reads the graph at once
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from coil_deploy.ros.writers import guard_of
+    guard = guard_of(node)
+    guard.add(topic)
+    events = {'matched': lambda event: guard.matched(topic, event)}
+    if on_liveliness is not None:
+        events['liveliness'] = lambda event: on_liveliness(topic, event)
+    kwargs = {'event_callbacks': SubscriptionEventCallbacks(**events)}
     if on_liveliness is not None:
         import time
-        from rclpy.event_handler import SubscriptionEventCallbacks
-        kwargs['event_callbacks'] = SubscriptionEventCallbacks(
-            liveliness=lambda event: on_liveliness(topic, event))
         arrivals = node.__dict__.setdefault('last_arrival', {})   # topic -> monotonic
         inner = callback
 
         def callback(data, _inner=inner):
             arrivals[topic] = time.monotonic()
+            _inner(data)
+    trusted = callback
+
+    def callback(data, _inner=trusted):
+        if guard.admit(topic):
             _inner(data)
     node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
                              topic_qos(topic), raw=True, **kwargs)
@@ -415,6 +471,11 @@ def vector_values(data: bytes, n: int) -> tuple[int, tuple]:
         return cdr.read_stamped_vector(data, n)
     except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
         return -1, tuple(math.nan for _ in range(n))
+
+
+def bool_value(data: bytes) -> bool:
+    """The value of a std_msgs/Bool in wire bytes (4-byte CDR header, one byte)."""
+    return len(data) > 4 and data[4] != 0
 
 
 def status_broken(data: bytes) -> tuple[int, bool]:

@@ -17,20 +17,22 @@ from __future__ import annotations
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from rclpy.clock import Clock as RosClock, ClockType
 from std_msgs.msg import Bool
 
 from coil_deploy.contract import wire
-from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_parameters,
-                                      repeating, stamp_ns, status_broken, subscribe, tick_of,
-                                      topic_qos)
+from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
+from coil_deploy.ros.bond import BondWatch
+from coil_deploy.ros.common import (TickInputs, bool_value, declare_mode,
+                                      declare_scenario_parameters, repeating, stamp_ns,
+                                      status_broken, subscribe, tick_of, topic_qos)
 from coil_deploy.core.loop.schedule import Schedule
+from coil_deploy.ros.managed import ManagedNode
 
 DIAGNOSTICS_PERIOD_S = 1.0
 
 
-class ControlNode(Node):
+class ControlNode(ManagedNode):
     """Subclasses define ``ready(k) -> bool`` and ``compute(k, ns) -> list of (publisher,
     bytes or message)``; the base publishes, caches and schedules."""
 
@@ -56,19 +58,28 @@ class ControlNode(Node):
         self.done: dict[int, list] = {}
         self._early_diagnostics: list = []
         self.diag_every = max(1, int(round(DIAGNOSTICS_PERIOD_S / (self.P * self.sched.h))))
+        self.stall_recovery = self.values['lockstep.stall_recovery']
+        self._progress_wall = time.monotonic()
+
+    def configure_endpoints(self) -> None:
+        """The endpoints every control node has; subclasses add theirs after these."""
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               topic_qos('/diagnostics'))
         subscribe(self, '/safety/status', self._on_status)
-        self.create_subscription(Bool, '/safety/break', self._on_break,
-                                 topic_qos('/safety/break'))
+        subscribe(self, '/safety/break', self._on_break)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        # process bonds (ros/bond.py): the plant's death stops this node's commands at
+        # once (``_publish``); the orchestrator's ends this process
+        self.plant_bond, self.orchestrator_bond = BondWatch(BOND_PLANT), \
+            BondWatch(BOND_ORCHESTRATOR)
+        self.plant_lost_reported = False
+        self.safety_untrusted = ''          # a foreign writer on /safety/*: its finding
+        self.create_timer(0.01, self._watch_bonds, clock=steady)
         if not self.realtime:
-            self.stall_recovery = self.values['lockstep.stall_recovery']
             self.create_timer(self.stall_recovery / 4, self._check_stall, clock=steady)
         elif not self.event_driven:
             self.create_timer(1.0 / self.values['control.rate'], self._realtime_tick,
                               clock=steady)
-        self._progress_wall = time.monotonic()
 
     def _ceil(self, tick: int) -> int:
         """The first control tick at or after ``tick`` (where the plant ends)."""
@@ -105,10 +116,50 @@ class ControlNode(Node):
     def tick_ns(self, ns: int) -> int:
         return tick_of(ns, self.h_ns)
 
-    def _on_break(self, msg: Bool) -> None:
-        self.broken_latched = self.broken_latched or bool(msg.data)
+    def _on_break(self, data: bytes) -> None:
+        self.broken_latched = self.broken_latched or bool_value(data)
 
-    def on_start(self) -> None:
+    # -- trust and process loss ----------------------------------------------------------
+    def on_foreign_writer(self, finding) -> None:
+        """A foreign writer (ros/writers.py). On /safety/* the verdicts can no longer be
+        trusted: stop commanding (``_publish`` sends diagnostics only from now on)."""
+        if finding.topic.startswith('/safety/') and not self.safety_untrusted:
+            self.safety_untrusted = finding.text
+            self.get_logger().error(f'commands stopped: {finding.text}')
+
+    def commands_stopped(self) -> bool:
+        return self.plant_bond.lost or bool(self.safety_untrusted)
+
+    def _watch_bonds(self) -> None:
+        """10 ms: connect the bonds; report a loss (the commands stopped already)."""
+        self.plant_bond.poll()
+        self.orchestrator_bond.poll()
+        if self.plant_bond.lost and not self.plant_lost_reported:
+            self.plant_lost_reported = True
+            self.on_plant_lost(time.monotonic() - self.plant_bond.lost_at)
+        if self.orchestrator_bond.lost:
+            self.on_orchestrator_lost()
+
+    def on_plant_lost(self, ago: float) -> None:
+        """The plant's process is gone (its bond closed): no command is sent any more."""
+        self.get_logger().error(f'plant_lost: the plant_simulator process is gone (its bond '
+                                f'socket closed {ago * 1e3:.0f} ms ago): commands stopped')
+        if self.context.ok():
+            self.pub_diag.publish(self.diagnostics(self.get_clock().now().nanoseconds, 2,
+                                                   'plant_lost: commands stopped',
+                                                   [('plant_lost', 'true')]))
+
+    def on_orchestrator_lost(self) -> None:
+        """bringup.py (and the recorder it holds) is gone: nobody will stop this process;
+        leave once the plant has stopped the procedure (it watches the same bond)."""
+        if time.monotonic() - self.orchestrator_bond.lost_at < 1.0:
+            return
+        stop = self.__dict__.get('stop_event')
+        if stop is not None and not stop.is_set():
+            self.get_logger().error('orchestrator_lost: bringup.py is gone: exiting')
+            stop.set()
+
+    def activated(self) -> None:
         """Compute what needs no input yet (tick 0 of the operator and the estimator)."""
         self.on_input()
 
@@ -134,7 +185,7 @@ class ControlNode(Node):
 
     def on_input(self) -> None:
         """Compute every control tick whose inputs are complete, in order."""
-        if self.realtime:
+        if self.realtime or not self.active:
             return
         while self.next_tick <= self.end_tick and self.ready(self.next_tick):
             k = self.next_tick
@@ -146,9 +197,12 @@ class ControlNode(Node):
             self._progress_wall = time.monotonic()
 
     def _publish(self, outputs) -> None:
-        if not self.context.ok():           # a callback after shutdown began
+        if not self.context.ok() or not self.active:   # shutting down, or not active
             return
+        stopped = self.node_name != 'safety_supervisor' and self.commands_stopped()
         for pub, data in outputs:
+            if stopped and pub is not self.pub_diag:
+                continue                    # the plant is gone, or the verdicts untrusted
             if pub is self.pub_diag and self.status.latest_tick is None:
                 # before the procedure starts (a node that runs ahead computes tick 0 at
                 # start-up) a volatile /diagnostics message may reach no reader yet: it
@@ -163,6 +217,8 @@ class ControlNode(Node):
             self._realtime_tick()
 
     def _realtime_tick(self) -> None:
+        if not self.active:
+            return
         ns = self.get_clock().now().nanoseconds
         outputs = self.compute_realtime(ns)
         if outputs:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -36,6 +37,7 @@ class Monitor(Node):
             self.create_subscription(Clock, '/clock', self._on_clock, topic_qos('/clock'))
         self.start_client = self.create_client(Trigger, '/plant/start')
         self.stop_client = self.create_client(Trigger, '/plant/stop')
+        self._lifecycle_clients: dict = {}
 
     def _on_clock(self, msg: Clock) -> None:
         self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
@@ -72,6 +74,31 @@ class Monitor(Node):
     def start_plant(self, timeout: float = 10.0) -> bool:
         return self._call(self.start_client, timeout)
 
+    def lifecycle(self, node: str, transition: str, timeout: float = 10.0) -> str | None:
+        """Drive ``node`` through a lifecycle transition ('configure', 'activate', ...) with
+        its standard ~/change_state service; None on success, else why not."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        client = self._lifecycle_clients.get(node)
+        if client is None:
+            client = self._lifecycle_clients[node] = self.create_client(
+                ChangeState, f'/{node}/change_state')
+        t0 = time.monotonic()
+        while not client.service_is_ready():
+            if time.monotonic() - t0 > timeout:
+                return f'{node}: no /{node}/change_state service after {timeout:.0f} s'
+            time.sleep(0.01)
+        request = ChangeState.Request()
+        request.transition.id = getattr(Transition, f'TRANSITION_{transition.upper()}')
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda f: done.set())
+        if not done.wait(max(0.0, timeout - (time.monotonic() - t0))):
+            return f'{node}: {transition} did not answer within {timeout:.0f} s'
+        if not (future.result() and future.result().success):
+            return f'{node}: {transition} refused (see its log)'
+        return None
+
     def _call(self, client, timeout: float) -> bool:
         future = client.call_async(Trigger.Request())
         done = threading.Event()
@@ -87,7 +114,9 @@ class Monitor(Node):
         kv = getattr(self, 'plant_report', {}) or {}
         at_plant = {k: float(kv[k]) for k in ('latency_p50_ms', 'latency_p99_ms',
                                               'latency_max_ms', 'commands',
-                                              'late_tick_fraction') if k in kv}
+                                              'late_tick_fraction', 'deadline_misses',
+                                              'loop_passes', 'wakeup_lateness_p99_ms')
+                    if k in kv}
         if not self.latencies:
             return at_plant or None
         import numpy as np

@@ -53,15 +53,31 @@ class RealtimeSetup:
         return f'{", ".join(got)} ({kernel} kernel)'
 
     def warning(self) -> str | None:
-        """The one warning for what was refused, None when nothing was."""
+        """The warning for what was refused, None when nothing was."""
         if not self.refused:
             return None
         soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
-        return ('realtime.priority ' + str(self.priority) + ' refused by the OS (' +
-                '; '.join(self.refused) + f'; RLIMIT_RTPRIO {soft}): running at normal '
-                'priority. Allow it with "@realtime - rtprio 99" and "@realtime - memlock '
-                'unlimited" in /etc/security/limits.conf, or docker run --cap-add=sys_nice '
-                '--ulimit rtprio=99 --ulimit memlock=-1 (README, real-time)')
+        soft = 'unlimited' if soft == resource.RLIM_INFINITY else soft
+        then = ('running at normal priority' if not self.fifo else
+                f'running on SCHED_FIFO {self.priority} without the rest')
+        return (f'realtime.priority {self.priority} refused by the OS (' +
+                '; '.join(self.refused) + f'; RLIMIT_RTPRIO {soft}): {then}. Allow it with '
+                '"@realtime - rtprio 99" and "@realtime - memlock unlimited" in '
+                '/etc/security/limits.conf (user in group realtime), or docker run '
+                '--cap-add=sys_nice --ulimit rtprio=99 --ulimit memlock=-1 (README)')
+
+
+_warned = [False]
+
+
+def warning_once(setup: RealtimeSetup) -> str | None:
+    """setup.warning(), the first time in this process only: one warning per run of a
+    node, however many of its threads asked."""
+    text = setup.warning()
+    if text is None or _warned[0]:
+        return None
+    _warned[0] = True
+    return text
 
 
 _memory = {'locked': False, 'tried': False, 'error': ''}
@@ -79,7 +95,12 @@ def lock_memory() -> str:
     """mlockall(MCL_CURRENT | MCL_FUTURE), once per process; '' or why it failed."""
     if not _memory['tried']:
         _memory['tried'] = True
-        if _lib().mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+        if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+            # MCL_FUTURE under a finite limit makes later allocations fail (EAGAIN)
+            _memory['error'] = (f'mlockall: RLIMIT_MEMLOCK {soft // 1024} KiB is not '
+                                'unlimited, memory left unlocked')
+        elif _lib().mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
             _memory['error'] = f'mlockall: {os.strerror(ctypes.get_errno())}'
         else:
             _memory['locked'] = True
@@ -145,8 +166,8 @@ class DeadlineLoop:
 
     ``due`` is the number of whole periods since t0 at the wake-up: the work owed so far
     (the plant integrates up to tick ``due``). A pass is late when it starts more than one
-    period after its deadline: a deadline miss. After a miss the loop does not replay the
-    deadlines it slept through; it goes on with the next one still ahead on the grid.
+    period after its deadline: a deadline miss. A stall is not replayed deadline by deadline
+    (one stall, one miss): the pass after it does the owed work, then the grid goes on.
     ``clock_ns`` and ``sleep_until`` are injectable (tests use a fake clock).
     """
 
@@ -162,6 +183,7 @@ class DeadlineLoop:
         self.passes = 0
         self.deadline_misses = 0
         self.max_lateness_ns = 0
+        self.lateness_ns: list[int] = []             # wake-up minus deadline, per pass
         self.deadlines: list[int] | None = None      # kept when a test asks for them
 
     def run(self, t0_ns: int | None = None) -> None:
@@ -175,6 +197,7 @@ class DeadlineLoop:
             lateness = now - deadline
             self.passes += 1
             self.max_lateness_ns = max(self.max_lateness_ns, lateness)
+            self.lateness_ns.append(lateness)
             if lateness > P:
                 self.deadline_misses += 1
             if self.deadlines is not None:
@@ -182,6 +205,6 @@ class DeadlineLoop:
             due = (now - self.t0_ns) // P
             if self.step(due) is False:
                 return
-            # the next deadline of the grid after the one just served and after now
-            deadline = self.t0_ns + (max(deadline - self.t0_ns,
-                                         (self.clock_ns() - self.t0_ns) // P * P) + P)
+            # every grid point up to due is served: the next deadline is the first one
+            # after this wake-up (a pass that overran starts late, and counts, once)
+            deadline = self.t0_ns + (due + 1) * P

@@ -50,13 +50,16 @@ class StepNode(ControlNode):
         self.step = self.make_step(self.values)
         self.stores = {topic: TickInputs() for topic in self.inputs}
         self.stores[STATUS] = self.status
+        self.backend = RclpyBackend()
+        self._origin: int | None = None        # realtime: the first tick the step ran at
+
+    def configure_endpoints(self) -> None:
+        super().configure_endpoints()
         for topic in self.inputs:
             subscribe(self, topic, self._receiver(topic))
         self.pubs = {topic: self.pub_diag if topic == DIAGNOSTICS else self.create_publisher(
             message_class(BY_NAME[topic].type), topic, topic_qos(topic))
             for topic in self.outputs}
-        self.backend = RclpyBackend()
-        self._origin: int | None = None        # realtime: the first tick the step ran at
 
     def make_step(self, values):
         raise NotImplementedError

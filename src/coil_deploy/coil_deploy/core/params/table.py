@@ -246,6 +246,14 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('faults.fbg_dropout_duration', 0.0, 'length of an FBG dropout: no '
               '/fbg/joint_states samples are taken in it (0: none)', 's', low=0.0,
               high=3600.0),
+    # Real-time practice (issue 13, ros/realtime.py): the OS side of a realtime run
+    ParamSpec('realtime.priority', 0, "SCHED_FIFO priority of the node's loop threads "
+              '(executor; the plant also its 1 kHz physics loop), memory locked too; 0: '
+              'normal scheduling. Refused by the OS: one warning, normal priority', '',
+              kind='int', low=0, high=99),
+    ParamSpec('realtime.cpu', -1, "CPU the node's loop threads are pinned to when "
+              'realtime.priority > 0; -1: not pinned (the scheduler places them)', '',
+              kind='int', low=-1, high=1023),
     # Initial state (Table 3-1)
     ParamSpec('initial.joint_angles', [PI / 3.5, PI / 3], 'absolute link angles (q1, q2) at '
               't = 0', 'rad', kind='double_array', length=2, low=-2 * PI, high=2 * PI,

@@ -11,6 +11,7 @@ dead-man's switch) stops injection and base motion at once.
 
 from __future__ import annotations
 
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -21,7 +22,7 @@ from std_msgs.msg import Bool, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.node import Node
+from coil_deploy.ros.managed import ManagedNode
 
 from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
@@ -34,8 +35,11 @@ from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, 
                                          PlantStep)
 from coil_deploy.bag.encoders import encode
 from coil_deploy.core.growth.source import profile_for_node
-from coil_deploy.ros.common import (TickInputs, declare_mode, declare_scenario_parameters,
-                                      joint_values, qos, repeating, run_node, status_broken,
+from coil_deploy.ros.realtime import DeadlineLoop
+from coil_deploy.ros.bond import BondServer, BondWatch
+from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
+from coil_deploy.ros.common import (TickInputs, bool_value, declare_mode,
+                                      declare_scenario_parameters, joint_values, qos, repeating, run_node, status_broken,
                                       subscribe, tick_of, topic_qos, vector_values)
 from coil_deploy.contract.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
                                 LIVELINESS_LEASE_S, RECORDER_PROGRESS)
@@ -49,11 +53,19 @@ SUPERVISOR = '/safety/status'
 MAX_RESENDS = MAX_REPEATS - 1
 
 
-class PlantSimulator(Node):
+class PlantSimulator(ManagedNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NAME, **node_kwargs)
         v = declare_scenario_parameters(self, NAME)
         self.realtime = declare_mode(self)
+        # realtime: physics runs in its own loop thread (_realtime_pass); every callback
+        # that touches the plant's state holds this lock, as each loop pass does
+        self._rt_lock = threading.Lock()
+        self._rt_loop, self._rt_thread = None, None
+        if self.realtime:
+            for name in ('_on_torque', '_on_wdot', '_on_injection', '_on_status', '_on_break',
+                         '_on_stop', '_on_supervisor_liveliness'):
+                setattr(self, name, self._locked(getattr(self, name)))
         self.values = v
         self.model = model_from_values(v)
         self.plant = plant_from_values(v, self.model,
@@ -70,30 +82,12 @@ class PlantSimulator(Node):
         self.backend = RclpyBackend()
         self._sent_tick = -1
         self._resends: dict[int, int] = {}     # tick -> re-sends of its samples
-        q = topic_qos
-        self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
-            ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
-            ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
-            ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray))}
-        if not self.realtime:
-            self.pub['/clock'] = self._timed(self.create_publisher(Clock, '/clock', q('/clock')), '/clock')
         self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
-        subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
-        subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
-        subscribe(self, '/coil/injection_rate_cmd', self._on_injection)
-        # the dead-man's switch: the supervisor's verdicts carry a liveliness lease
-        subscribe(self, '/safety/status', self._on_status, self._on_supervisor_liveliness)
         # the supervisor's loss, by the lost-node policy (core/safety/liveness.py)
         self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
         self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
         self.recorded_tick = -1
-        if self.recorder_lag and not self.realtime:
-            self.create_subscription(Header, RECORDER_PROGRESS.name, self._on_recorder,
-                                     qos(RECORDER_PROGRESS.role))
-        self.create_subscription(Bool, '/safety/break', self._on_break, q('/safety/break'))
-        self.create_service(Trigger, '/plant/start', self._on_start)
-        self.create_service(Trigger, '/plant/stop', self._on_stop)
         self.started = False
         self.finished = False
         self.latencies: list[float] = []
@@ -104,20 +98,48 @@ class PlantSimulator(Node):
         import os
         self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
         self._t_tick = time.perf_counter()
-        # Timers exist from the start (the events executor does not take timers created
-        # inside a callback); they idle until /plant/start.
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)   # not sim time: it stalls
         self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        self.stall_recovery = v['lockstep.stall_recovery']
         self._wait_tick, self._wait_wall = -1, 0.0
         self.deadman_reason = ''
+        self.get_logger().info(f'constructed ({"realtime" if self.realtime else "lockstep"}), '
+                               f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
+
+    def configure_endpoints(self) -> None:
+        q = topic_qos
+        self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
+            ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
+            ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
+            ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray))}
+        if not self.realtime:
+            self.pub['/clock'] = self._timed(self.create_publisher(Clock, '/clock',
+                                                                   q('/clock')), '/clock')
+        subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
+        subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
+        subscribe(self, '/coil/injection_rate_cmd', self._on_injection)
+        # the dead-man's switch: the supervisor's verdicts carry a liveliness lease
+        subscribe(self, '/safety/status', self._on_status, self._on_supervisor_liveliness)
+        if self.recorder_lag and not self.realtime:
+            self.create_subscription(Header, RECORDER_PROGRESS.name, self._on_recorder,
+                                     qos(RECORDER_PROGRESS.role))
+        subscribe(self, '/safety/break', self._on_break)
+        # process bonds (ros/bond.py): the controllers and the supervisor learn at once
+        # that this process is gone; this one watches the orchestrator (bringup.py, which
+        # holds the recorder): gone mid-run, the procedure stops here on its own
+        self.bond = BondServer(BOND_PLANT)
+        self.orchestrator_bond = BondWatch(BOND_ORCHESTRATOR)
+        self.create_timer(0.01, self._watch_orchestrator,
+                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        self.create_service(Trigger, '/plant/start', self._on_start)
+        self.create_service(Trigger, '/plant/stop', self._on_stop)
+        # The timers idle until /plant/start (created here, in the configure transition's
+        # callback: the EventsExecutor of rclpy 7.1.6 takes them, measured)
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)   # not sim time: it stalls
         if self.realtime:
             self.create_timer(0.001, self._realtime_step, clock=steady)
         else:
-            self.stall_recovery = v['lockstep.stall_recovery']
             self.create_timer(self.stall_recovery / 4, self._resend_if_stalled, clock=steady)
             self.create_timer(0.005, self._watch, clock=steady)
-        self.get_logger().info(f'ready ({"realtime" if self.realtime else "lockstep"}), '
-                               f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
 
     # -- inputs ------------------------------------------------------------------------
     def _on_torque(self, data: bytes) -> None:
@@ -219,11 +241,58 @@ class PlantSimulator(Node):
         if not self.realtime:
             self._finish()
 
-    def _on_break(self, msg: Bool) -> None:
-        if msg.data and self.realtime:
+    def _on_break(self, data: bytes) -> None:
+        if bool_value(data) and self.realtime:
             self.step.stop(self.plant.tick)
 
+    # -- trust and process loss ----------------------------------------------------------
+    def on_foreign_writer(self, finding) -> None:
+        """A foreign writer on /safety/* (ros/writers.py): the verdicts can no longer be
+        trusted: stop injection and base motion now (as the dead-man switch does)."""
+        if not finding.topic.startswith('/safety/'):
+            return                          # commands: dropped; the supervisor breaks
+        if self.realtime:
+            with self._rt_lock:
+                self._stop_on_its_own(finding.text, end=False)
+        else:
+            self._stop_on_its_own(finding.text, end=finding.topic == SUPERVISOR)
+
+    def _stop_on_its_own(self, why: str, end: bool) -> None:
+        """Injection and base motion stop; ``end``: the procedure ends now (lockstep cannot
+        go on without trusted verdicts, nor anything without the orchestrator)."""
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        self.step.stop(self.plant.tick)
+        self.plant.stop()
+        self.deadman_reason = f'{why}: injection and base motion stopped by the plant'
+        self.get_logger().error(self.deadman_reason)
+        if end:
+            self._finish()
+
+    def _watch_orchestrator(self) -> None:
+        """10 ms: the orchestrator's bond closed without a goodbye: bringup.py (and its
+        recorder) is gone; stop the procedure, then leave (nobody else will stop us)."""
+        watch = self.orchestrator_bond
+        watch.poll()
+        if not watch.lost:
+            return
+        ago = time.monotonic() - watch.lost_at
+        if self.started and not self.finished:
+            why = (f'orchestrator_lost: bringup.py (the orchestrator and the recorder) is gone '
+                   f'(its bond socket closed; seen {ago * 1e3:.0f} ms later)')
+            if self.realtime:
+                with self._rt_lock:
+                    self._stop_on_its_own(why, end=True)
+            else:
+                self._stop_on_its_own(why, end=True)
+        stop = self.__dict__.get('stop_event')
+        if ago > 0.5 and stop is not None and not stop.is_set():
+            stop.set()                      # the final report had time to go out
+
     def _on_start(self, request, response):
+        if not self.active:
+            response.success, response.message = False, 'not active (lifecycle): activate first'
+            return response
         if self.started:
             response.success, response.message = False, 'already started'
             return response
@@ -231,6 +300,10 @@ class PlantSimulator(Node):
         self.t_wall0 = time.monotonic()
         if not self.realtime:
             self._publish_tick()
+        else:
+            self._rt_thread = threading.Thread(target=self._realtime_loop, daemon=True,
+                                               name='plant_realtime_loop')
+            self._rt_thread.start()
         response.success, response.message = True, 'started'
         return response
 
@@ -377,6 +450,7 @@ class PlantSimulator(Node):
 
     def _finish(self, outcome: str | None = None) -> None:
         self.finished = True
+        self.bond.close()                   # an orderly end: the plant is not 'lost'
         k = self.plant.tick
         ns = self._ns(k)
         outcome = outcome or ('break' if self.plant.stopped else 'completed')
@@ -399,6 +473,13 @@ class PlantSimulator(Node):
                        ('latency_p99_ms', f'{np.percentile(a, 99):.4f}'),
                        ('latency_max_ms', f'{a.max():.4f}'), ('commands', str(a.size)),
                        ('late_tick_fraction', f'{self.late_steps / max(1, self.steps):.6f}')]
+        if self.realtime and self._rt_loop is not None and self._rt_loop.passes:
+            import numpy as np
+            lag = 1e-6 * np.asarray(self._rt_loop.lateness_ns)
+            values += [('deadline_misses', str(self._rt_loop.deadline_misses)),
+                       ('loop_passes', str(self._rt_loop.passes)),
+                       ('wakeup_lateness_p99_ms', f'{np.percentile(lag, 99):.4f}'),
+                       ('realtime_setup', getattr(self, 'rt_setup', 'normal scheduling'))]
         self.pub['/diagnostics'].publish(wire.diagnostics(ns, [wire.status_entry(
             NAME, 0, f'procedure finished: {outcome}', values)]))
 
@@ -409,12 +490,50 @@ class PlantSimulator(Node):
             self._wall_ns0 = self.get_clock().now().nanoseconds
         return self._wall_ns0
 
-    def _realtime_step(self) -> None:
-        """Integrate the ticks that wall time has made due; commands held (ZOH)."""
-        if self.finished or not self.started:
-            return
-        _ = self.wall_ns0
-        due = int((time.monotonic() - self.t_wall0) / self.sched.h)
+    def _locked(self, callback):
+        def guarded(*args):
+            with self._rt_lock:
+                return callback(*args)
+        return guarded
+
+    def _realtime_loop(self) -> None:
+        """The loop thread: SCHED_FIFO at realtime.priority (if set and allowed), then
+        physics on the absolute 1 ms grid from t_wall0 until the procedure ends."""
+        from coil_deploy.ros.realtime import configure_thread, warning_once
+        v = self.values
+        cpu = v['realtime.cpu']
+        setup = configure_thread(v['realtime.priority'], () if cpu < 0 else (cpu,))
+        self.rt_setup = setup.describe()
+        warning = warning_once(setup)
+        if warning:
+            self.get_logger().warning(f'loop thread: {warning}')
+        elif setup.priority and not setup.refused:
+            self.get_logger().info(f'loop thread: {self.rt_setup}')
+        with self._rt_lock:             # the stamps' origin and the grid's, together
+            self._wall_ns0 = self.get_clock().now().nanoseconds
+            t0_ns = time.monotonic_ns()
+        self._rt_loop.run(t0_ns=t0_ns)
+
+    def stop_loops(self) -> None:
+        """Before the node is destroyed (run_node): end the loop thread."""
+        if getattr(self, 'bond', None) is not None:
+            self.bond.close()               # stopping in order (SIGINT): not a loss
+        if self._rt_loop is not None:
+            self._rt_loop.stop.set()
+        if self._rt_thread is not None and self._rt_thread is not threading.current_thread():
+            self._rt_thread.join(timeout=1.0)
+
+    def _realtime_pass(self, due: int) -> bool:
+        """One loop pass: integrate the ticks wall time has made due (``due``: whole
+        periods since the start); commands held (ZOH). False once the procedure ended."""
+        with self._rt_lock:
+            if self.finished:
+                return False
+            self._realtime_step(due)
+            return not self.finished
+
+    def _realtime_step(self, due: int) -> None:
+        """Integrate to tick ``due``; commands held (ZOH). Holds _rt_lock."""
         latest = self.torque.latest()
         if latest is not None:
             self.plant.command(tau=latest)
@@ -437,7 +556,6 @@ class PlantSimulator(Node):
             self._publish_tick(self.step.advance(1))
             if self.step.finished():
                 self._finish()
-
 
 def main(args=None) -> int:
     return run_node(NAME, PlantSimulator, args)

@@ -90,7 +90,7 @@ class Recorder(Node):
                 self.closed = True
                 self.bag.close()
 
-    on_shutdown = close
+    on_exit = close        # run_node calls it at exit (not the lifecycle on_shutdown)
 
 
 def main(args=None) -> int:

@@ -22,6 +22,7 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.safety.supervisor import supervisor_from_values
+from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
                                          INJECTION, STATUS, TORQUE, WDOT, SupervisorStep)
 from coil_deploy.bag.encoders import encode
@@ -51,7 +52,6 @@ class SafetySupervisorNode(ControlNode):
         self.core = supervisor_from_values(v, self.model, region, self.realtime)
         # the logic of the verdict (core/loop/steps.py); this node adds the watchdogs
         self.step = SupervisorStep(self.sched, self.core, v['growth.initial_helix_length'])
-        q = topic_qos
         self.fbg, self.fluoro, self.growth = TickInputs(), TickInputs(), TickInputs()
         self.torque, self.wdot, self.injection, self.force = (TickInputs() for _ in range(4))
         # input topic -> (name in the watchdog's messages, store)
@@ -59,6 +59,17 @@ class SafetySupervisorNode(ControlNode):
                        GROWTH: ('growth', self.growth), TORQUE: ('torque', self.torque),
                        WDOT: ('wdot', self.wdot), INJECTION: ('injection', self.injection),
                        FORCE_ESTIMATE: ('force_estimate', self.force)}
+        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        self._sensors_wall = None
+        self._sensors_tick = -1
+        self._verdict_wall = time.monotonic()
+        # lost-node policy (core/safety/liveness.py) over the watched writers' events
+        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
+        self._first_stamp = None            # realtime: the first FBG stamp (plant start)
+
+    def configure_endpoints(self) -> None:
+        super().configure_endpoints()
+        q = topic_qos
         for topic, cb in (('/fbg/joint_states', self._on_fbg),
                           ('/fluoro/base_displacement', self._on_fluoro),
                           ('/coil/growth', self._on_growth),
@@ -70,18 +81,14 @@ class SafetySupervisorNode(ControlNode):
         self.pub_status = self.create_publisher(DiagnosticArray, '/safety/status',
                                                 q('/safety/status'))
         self.pub_break = self.create_publisher(Bool, '/safety/break', q('/safety/break'))
-        self.pub_break.publish(wire.safety_break(False))
         self.create_service(Trigger, '/safety/reset', self._on_reset)
-        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
-        self._sensors_wall = None
-        self._sensors_tick = -1
-        self._verdict_wall = time.monotonic()
-        # lost-node policy (core/safety/liveness.py) over the watched writers' events
-        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
-        self._first_stamp = None            # realtime: the first FBG stamp (plant start)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._realtime_watch if self.realtime else self._watchdog,
                           clock=steady)
+
+    def activated(self) -> None:
+        self.pub_break.publish(wire.safety_break(False))     # latched: no break at start
+        super().activated()
 
     def _put(self, store: TickInputs, ns: int, value) -> None:
         store.put(self.tick_ns(ns), value)
@@ -316,7 +323,54 @@ class SafetySupervisorNode(ControlNode):
         pubs = {STATUS: self.pub_status, BREAK: self.pub_break, DIAGNOSTICS: self.pub_diag}
         return [(pubs[topic], encode(topic, ns, payload)) for topic, payload in outputs.items()]
 
+    # -- writer identity and the plant's loss -------------------------------------------
+    def on_foreign_writer(self, finding) -> None:
+        """A foreign writer on a safety-relevant input (ros/writers.py): break now, naming
+        the topic and the intruder."""
+        if finding.code != FOREIGN_PUBLISHER:
+            return                          # elsewhere: dropped and reported only
+        self._break_now(finding.text)
+
+    def accept_foreign_samples(self, topic: str) -> bool:
+        """Once broken, the verdict is a break whatever is computed: the samples of a topic
+        with a foreign writer keep the lockstep schedule going (never /safety/*: they set
+        when the run ends)."""
+        return self.core.state.broken and not topic.startswith('/safety/')
+
+    def on_plant_lost(self, ago: float) -> None:
+        """The plant's process is gone (its bond socket closed, ros/bond.py): a death, not
+        a stall (a live plant that does not advance keeps its bond)."""
+        super().on_plant_lost(ago)
+        if self.next_tick > self.end_tick:
+            return                          # the run was over
+        self._break_now(f'plant_lost: the plant_simulator process is gone after t = '
+                        f'{max(0, self.next_tick - self.P) * self.sched.h:.3f} s (its bond '
+                        f'socket closed; seen {ago * 1e3:.0f} ms later): commands stopped')
+
+    def _break_now(self, reason: str) -> None:
+        """Break outside the tick schedule and say so at once (lockstep: the verdict of
+        the last computed tick is re-issued as a break, as for a lost node)."""
+        if self.core.state.broken:
+            return
+        if self.realtime:
+            self.core.force_break(self._now_t(), reason)
+            self._publish_now()
+            return
+        prev = self.next_tick - self.P
+        state = self.core.force_break(max(prev, 0) * self.sched.h, reason)
+        if prev >= 0:
+            outputs = self._verdict(prev * self.sched.h_ns, state, prev)
+            self._publish(outputs)
+            self.done[prev] = outputs
+
     def _on_reset(self, request, response):
+        foreign = self.writer_guard.foreign_present(safety_only=False)
+        if foreign:
+            response.success = False
+            response.message = ('break kept: foreign_publisher: a writer the wiring does not '
+                                'allow is present: ' + '; '.join(
+                                    f'{w.topic}: {w.describe()}' for w in foreign))
+            return response
         was = self.core.state.broken
         ok, text = self.step.reset(time.monotonic() if self.realtime
                                    else getattr(self.step.last_inputs, 't', 0.0))

@@ -1,0 +1,180 @@
+"""Writer identity in a running node: drop samples while a foreign writer is present.
+
+Every subscription a node makes goes through ros.common.subscribe, which hands each
+sample to ``WriterGuard.admit`` first. The rules are core.safety.writers.WriterIdentity's
+(who may publish what: contract.sros2_policy.publishers_of, from graph.py); this module
+feeds it what rclpy shows:
+
+* the publishers of each input topic (get_publishers_info_by_topic: node name, namespace,
+  endpoint GID) polled every POLL_S on the steady clock, and at once when a subscription
+  reports a new matched publisher (the ``matched`` event, which DDS raises before the new
+  writer's first sample is delivered: measured here 0.7 ms before it);
+* activation on the first /safety/status a node receives: the plant has been started,
+  so every expected writer is there; they are pinned then.
+
+Per-sample identity: rclpy 7.1.6's MessageInfo carries no publisher GID, and the
+EventsExecutor the nodes spin (ros.common.make_executor) does not pass MessageInfo at all
+(a callback taking it raises SystemError there; measured), so the publication sequence
+number cannot be used either. A sample is therefore accepted only while every publisher
+of its topic is pinned (WriterIdentity.sample with gid None); while a foreign one is
+present every sample of that topic is dropped (counted, on /diagnostics). A new writer
+whose node name the graph does not know yet (rmw_fastrtps learns names from the
+participant's ros_discovery_info, which arrives ~1 ms after the endpoint) makes its topic
+``suspect``: samples are dropped and the graph re-read on each until the name is known
+(at most UNKNOWN_NAME_S, then it is reported by GID).
+
+The node reacts to findings through ``node.on_foreign_writer(finding)`` (the supervisor
+breaks, the plant stops, the controllers stop commanding); a node may accept samples
+from a foreign-writer topic anyway once it has broken (``node.accept_foreign_samples()``:
+the supervisor, whose verdict is a break whatever it computes, keeps the lockstep going).
+"""
+
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock as RosClock, ClockType
+
+from coil_deploy.contract import wire
+from coil_deploy.contract.sros2_policy import publishers_of
+from coil_deploy.contract.topics import SAFETY_RELEVANT
+from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity
+
+POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
+UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless
+UNKNOWN = ('_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_')
+ACTIVATION_TOPIC = '/safety/status'
+
+
+class WriterGuard:
+    """The writer-identity state of one node (one per node, made by ``guard_of``)."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self.name = node.get_name()
+        self.expected: dict[str, tuple[str, ...]] = {}
+        self._ids: WriterIdentity | None = None
+        self.nameless: dict[bytes, float] = {}      # GID -> monotonic first seen
+        self.suspect: set[str] = set()
+        self.dropped = 0
+        self._reported_dropped = 0
+        self.findings: list = []
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        # created in the node's __init__ (the first subscribe): the events executor takes
+        # no timers created later
+        node.create_timer(POLL_S, self.poll, clock=steady)
+
+    # -- set-up ---------------------------------------------------------------------------
+    def add(self, topic: str) -> None:
+        if self._ids is not None and self._ids.active:
+            raise RuntimeError(f'{self.name}: subscription to {topic} after activation')
+        self.expected[topic] = publishers_of(topic)
+        self._ids = None                             # rebuilt with the new input
+
+    @property
+    def ids(self) -> WriterIdentity:
+        if self._ids is None:
+            self._ids = WriterIdentity(self.name, self.expected,
+                                       [t for t in self.expected if t in SAFETY_RELEVANT])
+        return self._ids
+
+    # -- graph ----------------------------------------------------------------------------
+    def refresh(self, topic: str, now: float | None = None) -> None:
+        """Read the publishers of ``topic`` from the graph into WriterIdentity."""
+        now = time.monotonic() if now is None else now
+        endpoints, nameless = [], False
+        for info in self.node.get_publishers_info_by_topic(topic):
+            gid = bytes(info.endpoint_gid)
+            who = (info.node_name, info.node_namespace)
+            if who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]:
+                first = self.nameless.setdefault(gid, now)
+                if now - first < UNKNOWN_NAME_S:
+                    nameless = True                  # judged once its name is known
+                    continue
+                who = ('', '')
+            endpoints.append((who[0], who[1], gid))
+        if nameless:
+            self.suspect.add(topic)
+        else:
+            self.suspect.discard(topic)
+        self._handle(self.ids.publishers_seen(topic, endpoints, now))
+
+    def poll(self) -> None:
+        for topic in self.expected:
+            self.refresh(topic)
+        if self.ids.active and self.dropped != self._reported_dropped:
+            self._reported_dropped = self.dropped
+            self.report(None)
+
+    def matched(self, topic: str, event) -> None:
+        """A publisher matched (or left) one of our subscriptions: look now."""
+        self.refresh(topic)
+
+    def activate(self) -> None:
+        now = time.monotonic()
+        for topic in self.expected:
+            self.refresh(topic, now)
+        self._handle(self.ids.activate(now))
+        missing = {t: i.missing for t, i in self.ids.inputs.items() if i.missing}
+        self.node.get_logger().info(
+            'writer identity active: ' + ', '.join(
+                f'{t} <- {len(i.pinned)} pinned' for t, i in sorted(self.ids.inputs.items()))
+            + (f'; missing at activation: {missing}' if missing else ''))
+
+    # -- samples --------------------------------------------------------------------------
+    def admit(self, topic: str) -> bool:
+        """Whether to use a sample of ``topic`` that has just arrived."""
+        if topic == ACTIVATION_TOPIC and not self.ids.active:
+            self.activate()
+        inp = self.ids.inputs[topic]
+        if topic in self.suspect or not inp.present:
+            self.refresh(topic)                  # a new writer, or no graph read yet
+        if topic in self.suspect:
+            inp.dropped += 1
+            ok = False
+        else:
+            ok = self.ids.sample(topic, None, time.monotonic()).accepted
+        if not ok:
+            self.dropped += 1
+            accept = getattr(self.node, 'accept_foreign_samples', None)
+            if accept is not None and accept(topic):
+                return True
+        return ok
+
+    # -- findings -------------------------------------------------------------------------
+    def _handle(self, findings) -> None:
+        for f in findings:
+            self.findings.append(f)
+            self.node.get_logger().error(f'{self.name}: {f.text}')
+            react = getattr(self.node, 'on_foreign_writer', None)
+            if react is not None:
+                react(f)
+            self.report(f)
+
+    def report(self, finding) -> None:
+        """The counters (and the finding) on /diagnostics, as status '<node>/writers'."""
+        pub = getattr(self.node, 'pub_diag', None) or getattr(self.node, 'pub', {}).get(
+            '/diagnostics')
+        if pub is None or not self.node.context.ok():
+            return
+        level = 0 if finding is None and not self.ids.foreign_present() else (
+            2 if finding is not None and finding.code == FOREIGN_PUBLISHER else 1)
+        message = finding.text if finding is not None else (
+            f'{self.dropped} samples from foreign writers dropped')
+        values = [('writers_dropped_total', str(self.dropped))] + self.ids.diagnostic_values()
+        if finding is not None:
+            values += [('code', finding.code), ('topic', finding.topic),
+                       ('intruder', finding.writer.describe())]
+        ns = self.node.get_clock().now().nanoseconds
+        pub.publish(wire.diagnostics(ns, [wire.status_entry(f'{self.name}/writers', level,
+                                                            message, values)]))
+
+    def foreign_present(self, safety_only: bool = True) -> list:
+        return self.ids.foreign_present(safety_only)
+
+
+def guard_of(node) -> WriterGuard:
+    guard = node.__dict__.get('writer_guard')
+    if guard is None:
+        guard = node.__dict__['writer_guard'] = WriterGuard(node)
+    return guard

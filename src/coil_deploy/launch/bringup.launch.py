@@ -12,11 +12,12 @@ a parameter file; ``overrides`` are more files, later ones win (bringup.py's rep
 --scenario).
 
 With start:=true (the default) the orchestrator ``start_plant`` runs beside the nodes:
-it waits for the graph, calls /plant/start, records OUT/bag, writes OUT/summary.json and
+it configures every (lifecycle) node, waits until the wiring is matched, activates them
+(plant last), calls /plant/start, records OUT/bag, writes OUT/summary.json and
 OUT/report/ (out:=DIR, default ./runs/<scenario>_<UTC time>) and, when it exits, the
-launch shuts the graph down. start:=false brings up the nodes only: the lockstep plant
-then waits for /plant/start (``ros2 run coil_deploy start_plant ...`` from anywhere on
-the DDS domain).
+launch shuts the graph down. start:=false brings up the nodes only, unconfigured: drive
+them with ``ros2 lifecycle set /NODE configure`` and ``activate`` and call /plant/start,
+or run ``ros2 run coil_deploy start_plant ...`` from anywhere on the DDS domain.
 
 DDS discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
 environment sets ROS_AUTOMATIC_DISCOVERY_RANGE.

@@ -149,6 +149,11 @@ class GraphRun:
         import rclpy
         from coil_deploy.ros.monitor import Monitor
         from rclpy.experimental import EventsExecutor
+        from coil_deploy.contract.topics import BOND_ORCHESTRATOR
+        from coil_deploy.ros.bond import BondServer
+        # the plant stops the procedure on its own when this process (orchestrator and
+        # recorder) dies: it watches this bond (ros/bond.py)
+        self.bond = BondServer(BOND_ORCHESTRATOR)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)
@@ -245,7 +250,21 @@ class GraphRun:
                 progress(self.monitor.sim_time)
                 self._sample_resident()
                 dead = self._dead()
+                self._scan_writers()
                 if self.hosts.get('plant_simulator', 'plant_simulator') in dead:
+                    # the supervisor breaks with plant_lost (the plant's bond closed): wait
+                    # for it, then end the run as a break
+                    deadline = time.monotonic() + 2.0
+                    while self.monitor.break_info() is None and time.monotonic() < deadline:
+                        time.sleep(0.02)
+                    self.lost.update({n: c for n, c in dead.items() if n not in self.lost})
+                    brk = self.monitor.break_info() or {}
+                    if str(brk.get('reason', '')).startswith('plant_lost'):
+                        self.plant_lost = True
+                        print(f"warning: the plant exited during the run (code "
+                              f"{dead.get('plant_simulator')}): {brk['reason']}",
+                              file=sys.stderr)
+                        break
                     res.failed = True
                     res.message = 'the plant exited during the run: ' + ', '.join(
                         f'{n} (exit {c}: {self._log_tail(n, 1)})' for n, c in dead.items())
@@ -272,9 +291,28 @@ class GraphRun:
                 self.monitor.finished.wait(5.0)
         self._drain()
         res.sim_time = self.monitor.sim_time
-        res.outcome = self.monitor.outcome or ('interrupted' if interrupted.is_set()
+        res.outcome = self.monitor.outcome or ('break' if getattr(self, 'plant_lost', False)
+                                               else 'interrupted' if interrupted.is_set()
                                                else 'unknown')
         return res
+
+    def _scan_writers(self, period: float = 0.2) -> None:
+        """Every ``period`` s: publishers of the design.md topics that the wiring does not
+        allow (contract/sros2_policy.py), by topic, for summary.json ('intruders')."""
+        now = time.monotonic()
+        if now - getattr(self, '_scanned', 0.0) < period:
+            return
+        self._scanned = now
+        from coil_deploy.contract.sros2_policy import publishers_of
+        from coil_deploy.contract.topics import TOPICS
+        found = self.__dict__.setdefault('intruders', {})
+        for topic in TOPICS:
+            allowed = set(publishers_of(topic.name))
+            for info in self.monitor.get_publishers_info_by_topic(topic.name):
+                if info.node_name not in allowed:
+                    who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    if who not in found.setdefault(topic.name, []):
+                        found[topic.name].append(who)
 
     def _drain(self, timeout: float = 30.0) -> None:
         """Wait until the recorder has written /clock up to the plant's final tick: the
@@ -304,6 +342,8 @@ class GraphRun:
         return res
 
     def shutdown(self) -> None:
+        if getattr(self, 'bond', None) is not None:
+            self.bond.close()               # an orderly stop: the nodes are told first
         codes = self._stop_processes()
         self.exit_codes = codes
         if self.recorder is not None:
@@ -355,6 +395,9 @@ class GraphRun:
                  'exit_codes': getattr(self, 'exit_codes', {}),
                  'failure': res.message if res.failed else None,
                  'lost_nodes': dict(self.lost),
+                 # publishers the wiring does not allow, seen on the graph during the run
+                 # (their samples are in the bag: the evidence; messages_from_elsewhere)
+                 'intruders': dict(getattr(self, 'intruders', {})),
                  'killed_at_stop': list(getattr(self, 'killed', []))}
         extra['processes'] = {exe: [n for n, h in self.hosts.items() if h == exe]
                               for exe in self.procs}

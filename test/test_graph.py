@@ -62,10 +62,15 @@ def test_graph_agrees_with_in_process(r3a_graph):
     assert summary['outcome'] == 'completed'
     diffs = compare(tmp / 'in_process' / 'bag', tmp / 'run' / 'bag',
                     [t.name for t in TOPICS if t.name != '/diagnostics'])
-    bad = [d.line() for d in diffs if not d.equal and not d.max_abs_diff <= 1e-9]
+    # byte-identical, as the README says: the same message count on every topic and
+    # every message's wire bytes equal (zero tolerance)
+    bad = [d.line() for d in diffs if not d.equal]
     assert not bad, '\n'.join(bad)
+    assert all(d.count_a > 0 for d in diffs if d.topic != '/safety/reset'), diffs
     graph = json.loads((tmp / 'run' / 'summary.json').read_text())
-    assert graph['force']['final_N'] == pytest.approx(summary['force']['final_N'], abs=1e-12)
+    # (the graph's summary reads |F_e| back from the recorded wrench, hypot(-F ux, -F uy):
+    # the same message bytes, one rounding away from the in-process trace's F_e)
+    assert graph['force']['final_N'] == pytest.approx(summary['force']['final_N'], abs=1e-15)
 
 
 def test_lockstep_is_deterministic(r3a_graph, tmp_path):

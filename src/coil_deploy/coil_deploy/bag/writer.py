@@ -7,6 +7,7 @@ interrupted run still leaves a bag that opens.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,12 @@ from coil_deploy.bag.markers import RosbagsBackend
 from coil_deploy.contract.topics import BY_NAME, DEPTH, DURABLE, TOPICS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+# Bounded chunks: a writer killed with -9 leaves its complete chunks on disk (written and
+# flushed to the OS, which keeps them); only the pending one is lost, at most this much
+# wall time or this many bytes of messages. ``python -m coil_deploy.bag repair DIR``
+# (bag/repair.py) recovers the complete chunks of such a bag.
+CHUNK_WALL_S = 0.1
+CHUNK_BYTES = 256 * 1024
 _ZERO = QosTime(sec=0, nsec=0)
 _INF = QosTime(sec=9223372036, nsec=854775807)
 
@@ -47,10 +54,20 @@ class BagWriter:
                 offered_qos_profiles=[qos_for(topic.role)])
         self.count = 0
         self.closed = False
+        self._chunk_wall = time.monotonic()
 
     def write(self, topic: str, log_ns: int, data: bytes) -> None:
         self._writer.write(self._conns[topic], log_ns, data)
         self.count += 1
+        # rosbags 0.11.9's MCAP storage (pinned) closes a chunk at 1 MiB only and keeps it
+        # in memory until then: close it sooner, and hand it to the OS
+        storage = self._writer.storage
+        chunk = getattr(storage, 'chunk', None)
+        if chunk is not None and (chunk.bio.tell() > CHUNK_BYTES or
+                                  time.monotonic() - self._chunk_wall > CHUNK_WALL_S):
+            storage.close_chunk()
+            storage.bio.flush()
+            self._chunk_wall = time.monotonic()
 
     def write_msg(self, topic: str, log_ns: int, msg: Any) -> None:
         """Serialize a rosbags message (for the low-rate, complex types)."""

@@ -66,7 +66,7 @@ class Probe:
     """An outside rclpy node in the graph's domain: watches /clock, /safety/break and FBG
     arrivals, publishes injected samples, calls /safety/reset."""
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, name: str = 'fault_probe', publishes: bool = False) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
@@ -76,7 +76,7 @@ class Probe:
         from coil_deploy.ros.common import qos, topic_qos
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node('fault_probe', context=self.ctx)
+        self.node = rclpy.create_node(name, context=self.ctx)
         self.clock = -1.0
         self.breaks: list[tuple[float, bool]] = []        # (wall time, value)
         self.fbg_arrivals: list[tuple[float, float]] = []  # (wall time, stamp)
@@ -90,7 +90,12 @@ class Probe:
         self.break_reasons: list[str] = []
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                               topic_qos('/diagnostics'))
-        self.pubs = {t: n.create_publisher(JointState, t, topic_qos(t)) for t in (FBG, FLUORO)}
+        # A writer on the sensors only where a test injects (writer identity, ros/writers.py:
+        # any other writer present is a foreign_publisher break); named 'plant_simulator'
+        # and present before the graph starts, it is pinned as the plant's (no SROS2: names
+        # are not authenticated), so the sample checks are what these tests exercise
+        self.pubs = {t: n.create_publisher(JointState, t, topic_qos(t))
+                     for t in ((FBG, FLUORO) if publishes else ())}
         self.reset_client = n.create_client(Trigger, '/safety/reset')
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
@@ -163,7 +168,8 @@ class Graph:
     """bringup.py as a subprocess in its own DDS domain, with a probe beside it."""
     running: list['Graph'] = []
 
-    def __init__(self, tmp_path: Path, files, *extra: str, timeout: float = 120.0) -> None:
+    def __init__(self, tmp_path: Path, files, *extra: str, timeout: float = 120.0,
+                 probe_name: str = 'fault_probe', probe_publishes: bool = False) -> None:
         Graph.running.append(self)
         self.out = tmp_path / 'run'
         self.domain = claim_domain_id()
@@ -173,7 +179,7 @@ class Graph:
                 '--timeout', str(timeout)]
         for f in files:
             argv += ['--scenario', str(f)]
-        self.probe = Probe(self.domain)
+        self.probe = Probe(self.domain, probe_name, probe_publishes)
         self.proc = subprocess.Popen(argv + list(extra), env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
@@ -347,7 +353,8 @@ INJECTIONS = {
 @pytest.mark.parametrize('fault', list(INJECTIONS))
 def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
     fbg_values, fluoro_values, offset, count, expected = INJECTIONS[fault]
-    g = Graph(tmp_path, deploying(tmp_path, duration=3.0, patient=True))
+    g = Graph(tmp_path, deploying(tmp_path, duration=3.0, patient=True),
+              probe_name='plant_simulator', probe_publishes=True)
     g.wait_clock(1.0)
     assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= 3, 10.0)
     stamp, real = g.probe.latest[topic]

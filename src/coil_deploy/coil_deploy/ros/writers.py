@@ -41,7 +41,11 @@ from coil_deploy.contract.topics import SAFETY_RELEVANT
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity
 
 POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
-UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless
+UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless (once active)
+# Activation waits (samples judged as before it meanwhile) while a writer is nameless in
+# this node's graph: measured here, a legitimate writer's name stayed unknown to one node
+# for longer than 50 ms at start-up
+ACTIVATION_WAIT_S = 2.0
 UNKNOWN = ('_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_')
 ACTIVATION_TOPIC = '/safety/status'
 
@@ -59,6 +63,8 @@ class WriterGuard:
         self.dropped = 0
         self._reported_dropped = 0
         self.findings: list = []
+        self.activation_asked: float | None = None
+        self._judge_nameless = False
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         # created in the node's __init__ (the first subscribe): the events executor takes
         # no timers created later
@@ -88,7 +94,9 @@ class WriterGuard:
             who = (info.node_name, info.node_namespace)
             if who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]:
                 first = self.nameless.setdefault(gid, now)
-                if now - first < UNKNOWN_NAME_S:
+                waited = now - max(first, self.activation_asked or now)
+                if (not self.ids.active and not self._judge_nameless) \
+                        or waited < UNKNOWN_NAME_S:
                     nameless = True                  # judged once its name is known
                     continue
                 who = ('', '')
@@ -100,6 +108,9 @@ class WriterGuard:
         self._handle(self.ids.publishers_seen(topic, endpoints, now))
 
     def poll(self) -> None:
+        if self.activation_asked is not None and not self.ids.active:
+            self.activate()
+            return
         for topic in self.expected:
             self.refresh(topic)
         if self.ids.active and self.dropped != self._reported_dropped:
@@ -111,9 +122,20 @@ class WriterGuard:
         self.refresh(topic)
 
     def activate(self) -> None:
+        """Pin the writers present now, once every one of them has a name (or after
+        ACTIVATION_WAIT_S: then the nameless are foreign)."""
         now = time.monotonic()
+        if self.activation_asked is None:
+            self.activation_asked = now
         for topic in self.expected:
             self.refresh(topic, now)
+        if self.suspect and now - self.activation_asked < ACTIVATION_WAIT_S:
+            return                               # poll() tries again
+        if self.suspect:
+            self._judge_nameless = True          # waited long enough: foreign, by GID
+            self.activation_asked = now - UNKNOWN_NAME_S
+            for topic in self.expected:
+                self.refresh(topic, now)
         self._handle(self.ids.activate(now))
         missing = {t: i.missing for t, i in self.ids.inputs.items() if i.missing}
         self.node.get_logger().info(
@@ -124,12 +146,12 @@ class WriterGuard:
     # -- samples --------------------------------------------------------------------------
     def admit(self, topic: str) -> bool:
         """Whether to use a sample of ``topic`` that has just arrived."""
-        if topic == ACTIVATION_TOPIC and not self.ids.active:
+        if topic == ACTIVATION_TOPIC and self.activation_asked is None:
             self.activate()
         inp = self.ids.inputs[topic]
         if topic in self.suspect or not inp.present:
             self.refresh(topic)                  # a new writer, or no graph read yet
-        if topic in self.suspect:
+        if topic in self.suspect and self.ids.active:
             inp.dropped += 1
             ok = False
         else:

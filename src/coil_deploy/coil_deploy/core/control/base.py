@@ -15,6 +15,7 @@ from coil_deploy.core.control.constraints import (FeasibleRegion, base_velocity,
                                           delta_w_bisection, delta_w_brentq)
 from coil_deploy.core.model.catheter import Model
 from coil_deploy.core.model.kinematics import exact_key
+from coil_deploy.core.params.views import params
 
 
 class BaseCommand(NamedTuple):
@@ -57,14 +58,16 @@ class BaseController:
 
 def resolve_beta(values: Mapping[str, Any], model: Model, max_rate: float) -> float:
     """base.beta, or base.beta_scale x beta* (Eq. 4-34) when base.beta is 0."""
-    if values['base.beta'] > 0.0:
-        return values['base.beta']
-    return values['base.beta_scale'] * beta_star(model, max_rate)
+    p = params(values)
+    if p.base.beta > 0.0:
+        return p.base.beta
+    return p.base.beta_scale * beta_star(model, max_rate)
 
 
 def base_controller_from_values(values: Mapping[str, Any], model: Model,
                                 region: FeasibleRegion, max_rate: float) -> BaseController:
+    p = params(values)
     return BaseController(model, region, resolve_beta(values, model, max_rate),
-                          values['base.epsilon'], values['base.start_time'],
-                          values['base.enabled'], values['base.delta_w_method'],
-                          values['base.delta_w_tolerance'])
+                          p.base.epsilon, p.base.start_time,
+                          p.base.enabled, p.base.delta_w_method,
+                          p.base.delta_w_tolerance)

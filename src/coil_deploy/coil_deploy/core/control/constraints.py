@@ -18,12 +18,11 @@ import shapely
 from numpy.polynomial import Polynomial
 from scipy.optimize import brentq
 from shapely.geometry import LineString, Point, Polygon
-from shapely.validation import explain_validity
 
 from coil_deploy.core.model.kinematics import inverse_kinematics
 from coil_deploy.core.model.catheter import Model
 from coil_deploy.core.errors import ScenarioError
-from coil_deploy.core.model.wall import wall_polygon
+from coil_deploy.core.params.wall import wall_polygon
 
 
 POINTS_CACHE = 256      # C_join vertex lists kept by FeasibleRegion.points_at

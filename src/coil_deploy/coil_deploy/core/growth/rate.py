@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Callable, Mapping, Any
+from coil_deploy.core.params.views import params
 
 
 @dataclass(frozen=True)
@@ -24,10 +25,11 @@ class InjectionSchedule:
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'InjectionSchedule':
-        h = values['sim.time_step']
-        return cls(rate=values['operator.injection_rate'],
-                   start_tick=int(round(values['operator.injection_start'] / h)),
-                   stop_tick=int(round(values['operator.injection_stop'] / h)))
+        p = params(values)
+        h = p.sim.time_step
+        return cls(rate=p.operator.injection_rate,
+                   start_tick=int(round(p.operator.injection_start / h)),
+                   stop_tick=int(round(p.operator.injection_stop / h)))
 
     def rate_at(self, tick: int) -> float:
         return self.rate if self.start_tick <= tick < self.stop_tick else 0.0
@@ -81,11 +83,12 @@ def constant_ratio(value: float) -> Callable[[float], float]:
 def growth_from_values(values: Mapping[str, Any],
                        profile: Callable[[float], float] | None = None) -> CoilGrowth:
     """The growth model a scenario describes; ``profile`` is the geometric sin(phi)(s)."""
-    if values['growth.source'] == 'geometric':
+    p = params(values)
+    if p.growth.source == 'geometric':
         if profile is None:
             raise ValueError('geometric growth needs the Algorithm 2 profile')
         ratio = profile
     else:
-        ratio = constant_ratio(values['growth.rate_ratio'])
-    return CoilGrowth(values['growth.initial_helix_length'], values['growth.initial_mass'],
-                      values['growth.mass_per_length'], ratio)
+        ratio = constant_ratio(p.growth.rate_ratio)
+    return CoilGrowth(p.growth.initial_helix_length, p.growth.initial_mass,
+                      p.growth.mass_per_length, ratio)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from coil_deploy.core.plant.physics import SensorSchedule, fbg_dropout
+from coil_deploy.core.params.views import params
 
 
 @dataclass(frozen=True)
@@ -22,12 +23,13 @@ class Schedule:
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> 'Schedule':
-        h = v['sim.time_step']
-        return cls(h=h, period=int(round(1.0 / (v['control.rate'] * h))),
-                   fbg=SensorSchedule.from_rate(v['sensors.fbg_rate'], v['sensors.fbg_latency'],
+        p = params(v)
+        h = p.sim.time_step
+        return cls(h=h, period=int(round(1.0 / (p.control.rate * h))),
+                   fbg=SensorSchedule.from_rate(p.sensors.fbg_rate, p.sensors.fbg_latency,
                                                 0.0, h, fbg_dropout(v)),
-                   fluoro=SensorSchedule.from_rate(v['sensors.fluoro_rate'],
-                                                   v['sensors.fluoro_latency'], 0.0, h))
+                   fluoro=SensorSchedule.from_rate(p.sensors.fluoro_rate,
+                                                   p.sensors.fluoro_latency, 0.0, h))
 
     @property
     def h_ns(self) -> int:

@@ -31,7 +31,8 @@ from coil_deploy.core.loop.steps import (BREAK, CONTACT_FORCE, TIP_POSITION, Pla
                                          FORCE_ESTIMATE, JOINT_TARGETS, TORQUE, WDOT,
                                          DELTA_W)
 from coil_deploy.core.growth.source import max_growth_rate
-from coil_deploy.core.params.table import Scenario, scenario_for_node
+from coil_deploy.core.params.table import NODE_NAMES, Scenario, scenario_for_node
+from coil_deploy.core.params.views import params
 from coil_deploy.core.plant.physics import Plant, plant_from_values
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 
@@ -77,34 +78,34 @@ class NodeSet:
     def __init__(self, scenario: Scenario, growth_profile: Callable[[float], float] | None = None,
                  plant_profile: Callable[[float], float] | None = None,
                  base_profile: Callable[[float], float] | None = None) -> None:
-        views = {n: scenario_for_node(scenario, n) for n in (
-            'plant_simulator', 'joint_controller', 'base_controller', 'growth_estimator',
-            'safety_supervisor', 'operator_console')}
+        views = {n: scenario_for_node(scenario, n) for n in NODE_NAMES}
+        typed = {n: params(v) for n, v in views.items()}
+        pp, pj, pb, ps = (typed[n] for n in ('plant_simulator', 'joint_controller',
+                                             'base_controller', 'safety_supervisor'))
         self.values = views['plant_simulator']
         self.models: dict[str, Model] = {n: model_from_values(v) for n, v in views.items()}
         pv = views['plant_simulator']
-        self.h = pv['sim.time_step']
-        self.period = int(round(1.0 / (pv['control.rate'] * self.h)))
-        self.duration_ticks = int(round(pv['scenario.duration'] / self.h))
-        self.post_break_ticks = int(round(pv['sim.post_break_duration'] / self.h))
+        self.h = pp.sim.time_step
+        self.period = int(round(1.0 / (pp.control.rate * self.h)))
+        self.duration_ticks = int(round(pp.scenario.duration / self.h))
+        self.post_break_ticks = int(round(pp.sim.post_break_duration / self.h))
         self.plant: Plant = plant_from_values(
             pv, self.models['plant_simulator'],
             growth_from_values(pv, plant_profile or growth_profile))
         gv = views['growth_estimator']
         self.estimator: CoilGrowth = growth_from_values(gv, growth_profile)
         self.schedule_op = InjectionSchedule.from_values(views['operator_console'])
-        jv = views['joint_controller']
-        self.joint = JointController(self.models['joint_controller'], jv['force.target'])
+        self.joint = JointController(self.models['joint_controller'], pj.force.target)
         bv = views['base_controller']
         self.region_base = FeasibleRegion(self.models['base_controller'],
-                                          bv['base.centre_line_cuts'])
+                                          pb.base.centre_line_cuts)
         # beta* from the base controller's own view of the growth (as its node does)
         max_rate = max_growth_rate(bv, base_profile or growth_profile)
         self.base = base_controller_from_values(bv, self.models['base_controller'],
                                                 self.region_base, max_rate)
         sv = views['safety_supervisor']
         self.region_sup = FeasibleRegion(self.models['safety_supervisor'],
-                                         sv['base.centre_line_cuts'])
+                                         ps.base.centre_line_cuts)
         self.supervisor = supervisor_from_values(sv, self.models['safety_supervisor'],
                                                  self.region_sup)
         self.views = views
@@ -115,12 +116,12 @@ class NodeSet:
         self.operator_step = OperatorStep(sched['operator_console'], self.schedule_op)
         self.growth_step = GrowthStep(sched['growth_estimator'], self.estimator)
         self.joint_step = JointStep(sched['joint_controller'], self.models['joint_controller'],
-                                    self.joint, jv['growth.initial_helix_length'])
+                                    self.joint, pj.growth.initial_helix_length)
         self.base_step = BaseStep(sched['base_controller'], self.region_base, self.base)
         self.plant_step = PlantStep(sched['plant_simulator'], self.plant, self.region_base,
                                     self.duration_ticks, self.post_break_ticks)
         self.supervisor_step = SupervisorStep(sched['safety_supervisor'], self.supervisor,
-                                              sv['growth.initial_helix_length'])
+                                              ps.growth.initial_helix_length)
 
 
 def run(scenario: Scenario, sink: Sink | None = None,

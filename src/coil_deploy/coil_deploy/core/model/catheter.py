@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from coil_deploy.core.errors import ScenarioError
+from coil_deploy.core.params.views import params
 
 
 @dataclass(frozen=True)
@@ -76,19 +77,20 @@ class Model:
 
 def model_from_values(values: Mapping[str, Any]) -> Model:
     """Build the Model from validated scenario values (see params.SPECS)."""
-    nx, ny = values['model.contact_plane']
+    p = params(values)
+    nx, ny = p.model.contact_plane
     norm = math.hypot(nx, ny)
     if norm < 1e-12:
         raise ScenarioError("parameter 'model.contact_plane' is a zero vector")
-    flat = values['model.wall_polygon']
+    flat = p.model.wall_polygon
     wall = tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
-    x0, y0 = values['model.base_position']
-    xe, ye = values['model.contact_point']
+    x0, y0 = p.model.base_position
+    xe, ye = p.model.contact_point
     return Model(
-        q0=values['model.base_angle'], x0=x0, y0=y0,
-        l=values['model.catheter_length'] / 3.0, m=values['model.link_mass'],
-        k=values['model.joint_stiffness'], d=values['model.joint_damping'],
-        g=values['model.gravity'], k_c=values['model.coil_stiffness'],
-        d_c=values['model.coil_damping'], dl0=values['model.coil_rest_length'],
-        k_e=values['model.wall_stiffness'], delta_max=values['model.max_indentation'],
-        xe=xe, ye=ye, nx=nx / norm, ny=ny / norm, q_max=values['model.max_bend'], wall=wall)
+        q0=p.model.base_angle, x0=x0, y0=y0,
+        l=p.model.catheter_length / 3.0, m=p.model.link_mass,
+        k=p.model.joint_stiffness, d=p.model.joint_damping,
+        g=p.model.gravity, k_c=p.model.coil_stiffness,
+        d_c=p.model.coil_damping, dl0=p.model.coil_rest_length,
+        k_e=p.model.wall_stiffness, delta_max=p.model.max_indentation,
+        xe=xe, ye=ye, nx=nx / norm, ny=ny / norm, q_max=p.model.max_bend, wall=wall)

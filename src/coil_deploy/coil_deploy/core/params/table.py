@@ -20,7 +20,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import yaml
 
 from coil_deploy.core.errors import ScenarioError
-from coil_deploy.core.model.wall import wall_polygon
+from coil_deploy.core.params.wall import wall_polygon
 
 NODE_NAMES = (
     'plant_simulator',

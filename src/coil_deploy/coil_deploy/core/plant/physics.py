@@ -18,6 +18,7 @@ from coil_deploy.core.plant import kernel
 from coil_deploy.core.model.dynamics import contact, rk4_step
 from coil_deploy.core.growth.rate import CoilGrowth
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.params.views import params
 
 
 @dataclass(frozen=True)
@@ -185,15 +186,17 @@ class Plant:
 
 def fbg_dropout(values: Mapping[str, Any]) -> tuple[float, float]:
     """(start, duration) of the FBG dropout fault (faults.*), (0, 0): none."""
-    return values['faults.fbg_dropout_start'], values['faults.fbg_dropout_duration']
+    p = params(values)
+    return p.faults.fbg_dropout_start, p.faults.fbg_dropout_duration
 
 
 def plant_from_values(values: Mapping[str, Any], model: Model, growth: CoilGrowth) -> Plant:
-    h = values['sim.time_step']
-    fbg = SensorSchedule.from_rate(values['sensors.fbg_rate'], values['sensors.fbg_latency'],
-                                   values['sensors.fbg_noise'], h, fbg_dropout(values))
-    fluoro = SensorSchedule.from_rate(values['sensors.fluoro_rate'],
-                                      values['sensors.fluoro_latency'],
-                                      values['sensors.fluoro_noise'], h)
-    return Plant(model, growth, tuple(values['initial.joint_angles']),
-                 values['initial.base_displacement'], h, fbg, fluoro, values['sensors.seed'])
+    p = params(values)
+    h = p.sim.time_step
+    fbg = SensorSchedule.from_rate(p.sensors.fbg_rate, p.sensors.fbg_latency,
+                                   p.sensors.fbg_noise, h, fbg_dropout(values))
+    fluoro = SensorSchedule.from_rate(p.sensors.fluoro_rate,
+                                      p.sensors.fluoro_latency,
+                                      p.sensors.fluoro_noise, h)
+    return Plant(model, growth, tuple(p.initial.joint_angles),
+                 p.initial.base_displacement, h, fbg, fluoro, p.sensors.seed)

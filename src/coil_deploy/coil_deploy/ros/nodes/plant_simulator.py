@@ -136,7 +136,9 @@ class PlantSimulator(ManagedNode):
         # callback: the EventsExecutor of rclpy 7.1.6 takes them, measured)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)   # not sim time: it stalls
         if self.realtime:
-            self.create_timer(0.001, self._realtime_step, clock=steady)
+            # absolute 1 ms deadlines (no drift) in a loop thread, not a timer
+            # (ros/realtime.py); the thread starts with /plant/start
+            self._rt_loop = DeadlineLoop(self.h_ns, self._realtime_pass)
         else:
             self.create_timer(self.stall_recovery / 4, self._resend_if_stalled, clock=steady)
             self.create_timer(0.005, self._watch, clock=steady)

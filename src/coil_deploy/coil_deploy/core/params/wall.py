@@ -1,4 +1,4 @@
-"""C_wall, the aneurysm wall polygon of the model (Table 3-1), checked once."""
+"""C_wall, the aneurysm wall polygon parameter (model.wall_polygon, Table 3-1), checked."""
 
 from __future__ import annotations
 

@@ -115,15 +115,15 @@ def container_arguments(nodes: Sequence[str], scenario_files: Sequence[str | Pat
                         realtime: bool, recorded: bool = False,
                         rt_priority: int = 0) -> list[str]:
     """The container's arguments for ``nodes``: --nodes, then what differs for one node
-    from the shared --ros-args as --param NODE:NAME:=VALUE (the same parameters each gets
+    from the shared --ros-args as --param NODE:NAME=VALUE (the same parameters each gets
     as its own process), then the shared --ros-args."""
     shared = ros_arguments(scenario_files, realtime, '', recorded, rt_priority)
     args = ['--nodes', ','.join(nodes)]
     for node in nodes:
         own = ros_arguments(scenario_files, realtime, node, recorded, rt_priority)
         rules = [own[i + 1] for i, a in enumerate(own[:-1]) if a == '-p']
-        args += [x for rule in rules if rule not in shared for x in ('--param',
-                                                                     f'{node}:{rule}')]
+        args += [x for rule in rules if rule not in shared   # NODE:NAME=VALUE
+                 for x in ('--param', f'{node}:{rule.replace(":=", "=", 1)}')]
     return args + shared
 
 

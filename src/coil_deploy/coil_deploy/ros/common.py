@@ -306,10 +306,12 @@ def apply_realtime(node: Node) -> None:
     priority = node.get_parameter('realtime.priority').value
     if not priority:
         return
-    from coil_deploy.ros.realtime import configure_thread, warning_once
+    from coil_deploy.ros.realtime import configure_process, configure_thread, warning_once
     cpu = node.get_parameter('realtime.cpu').value if node.has_parameter('realtime.cpu') \
         else -1
     setup = configure_thread(priority, () if cpu < 0 else (cpu,))
+    if setup.fifo:          # the middleware's threads too: they deliver every message
+        setup.refused += configure_process(priority)
     warning = warning_once(setup)
     if warning:
         node.get_logger().warning(warning)

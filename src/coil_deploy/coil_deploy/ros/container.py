@@ -1,15 +1,15 @@
 """container: several coil_deploy nodes in one process on one executor (composition).
 
     container --nodes joint_controller,base_controller,plant_simulator \\
-        [--param plant_simulator:use_sim_time:=false ...] --ros-args --params-file a.yaml ...
+        [--param plant_simulator:use_sim_time=false ...] --ros-args --params-file a.yaml ...
     python -m coil_deploy.ros.container --nodes ... --ros-args ...
 
 As a ROS 2 component container does: each node is still its own rclpy Node, with its own
 name, parameters, topics and lifecycle services, exactly as ``ros2 run coil_deploy
 <node>`` builds it, so the graph is the same; only the process is shared (one DDS
 participant, one executor: ros/common.py make_executor). The ``--ros-args`` apply to
-every node; ``--param NODE:NAME:=VALUE`` (repeatable) to one node only (its node-local
-arguments, which win), as a component's own parameters in a load request do. Start-up,
+every node; ``--param NODE:NAME=VALUE`` (repeatable; no ':=', which rcl would take for a
+remap rule) to one node only (its node-local arguments, which win), as a component's own parameters in a load request do. Start-up,
 refusal of bad parameters (exit 2), signals, the published-message counts at stop (one
 line, per node inside) and exit codes are run_node's (ros/common.py run_nodes).
 """
@@ -40,7 +40,7 @@ def parse(argv: list[str]) -> tuple[list[str], dict[str, list[str]]]:
     ap = argparse.ArgumentParser(prog='container', description=__doc__.splitlines()[0])
     ap.add_argument('--nodes', required=True,
                     help='comma-separated node executables: ' + ', '.join(NODE_CLASSES))
-    ap.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
+    ap.add_argument('--param', action='append', default=[], metavar='NODE:NAME=VALUE',
                     help='a parameter for one node only (repeatable)')
     args = ap.parse_args(remove_ros_args(argv)[1:])
     names = [n.strip() for n in args.nodes.split(',') if n.strip()]
@@ -53,10 +53,11 @@ def parse(argv: list[str]) -> tuple[list[str], dict[str, list[str]]]:
     own: dict[str, list[str]] = {n: [] for n in names}
     for item in args.param:
         node, sep, rule = item.partition(':')
-        if not sep or ':=' not in rule or node not in own:
-            raise ValueError(f'--param {item!r}: expected NODE:NAME:=VALUE with NODE one of '
+        key, eq, value = rule.partition('=')
+        if not sep or not eq or not key or node not in own:
+            raise ValueError(f'--param {item!r}: expected NODE:NAME=VALUE with NODE one of '
                              f'{", ".join(names)}')
-        own[node] += ['-p', rule]
+        own[node] += ['-p', f'{key}:={value}']
     return names, own
 
 

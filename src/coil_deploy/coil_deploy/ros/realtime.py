@@ -136,6 +136,24 @@ def configure_thread(priority: int, cpus: Sequence[int] = (), lock: bool = True,
     return setup
 
 
+def configure_process(priority: int) -> list[str]:
+    """SCHED_FIFO ``priority`` for every thread this process has now (the middleware's
+    receive and event threads deliver each message before the executor sees it: at
+    normal priority they queue behind every other process on a loaded machine); threads
+    created later inherit the policy of their creator. What was refused, per thread."""
+    refused = []
+    if priority <= 0:
+        return refused
+    for tid in sorted(int(t) for t in os.listdir('/proc/self/task')):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+        except ProcessLookupError:
+            pass                                 # the thread ended meanwhile
+        except OSError as exc:
+            refused.append(f'thread {tid}: {exc.strerror}')
+    return refused
+
+
 def thread_policy(native_id: int) -> int:
     """The scheduling policy of a thread (os.SCHED_FIFO, os.SCHED_OTHER, ...)."""
     return os.sched_getscheduler(native_id)

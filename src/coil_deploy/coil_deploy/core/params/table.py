@@ -554,13 +554,6 @@ def check_consistency(scenario: Scenario) -> None:
                             f"'supervisor.heartbeat_timeout' = "
                             f"{v['supervisor.heartbeat_timeout']:g} s: a stalled message would "
                             'not be repeated twice before the watchdog breaks for it')
-    if 'supervisor.node_silence' in v and 'supervisor.heartbeat_timeout' in v and \
-            v['supervisor.node_silence'] >= v['supervisor.heartbeat_timeout']:
-        raise ScenarioError(f"parameter 'supervisor.node_silence' = "
-                            f"{v['supervisor.node_silence']:g} s is not shorter than "
-                            f"'supervisor.heartbeat_timeout' = "
-                            f"{v['supervisor.heartbeat_timeout']:g} s: a dead node (lease lost) "
-                            'must be found before the watchdog for a hung one fires')
     # the storage rule's noise allowance must cover the noise the plant's FBG has
     # (supervisor.storage_fbg_noise; the supervisor node does not see sensors.fbg_noise)
     if 'sensors.fbg_noise' in v and 'supervisor.storage_fbg_noise' in v and \

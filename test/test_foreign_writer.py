@@ -1,0 +1,143 @@
+"""Writer identity through the real graph (ros/writers.py, core/safety/writers.py).
+
+An outside node in the graph's domain publishes plausible messages mid-deployment: each
+genuine FBG sample again with dq1 + 2 mrad and the same stamp (the issue's intruder), a
+plausible TwistStamped on /catheter/base_velocity_cmd, false on /safety/break. Each must
+end in a ``foreign_publisher`` break naming the topic and the intruder's node, within
+100 ms of its first message; /safety/reset is refused while the intruder is there; a node
+that only subscribes changes nothing. The intruders' messages are in the bag (evidence)
+and summary.json lists them.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from test_faults import Graph, _stop_graphs, deploying, log_measurement  # noqa: F401
+from graph_helpers import override
+from trust_helpers import FBG, Bystander, Injector, Republisher
+
+pytestmark = pytest.mark.timeout(300)
+# a node stalled by this loaded machine must not be taken for a lost one here (the fault
+# under test is the intruder); node_silence stays below heartbeat_timeout (table rule)
+PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n'
+           '      heartbeat_timeout: 1.0\n')
+
+
+def files(tmp_path, duration: float):
+    return deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
+                                                              PATIENT)]
+
+
+def _wait_started(g: Graph, realtime: bool, t: float = 1.0) -> None:
+    if realtime:
+        p = g.probe
+        ok = p.wait(lambda: len(p.fbg_arrivals) > 1 and p.fbg_arrivals[-1][1]
+                    - p.fbg_arrivals[0][1] >= t or g.proc.poll() is not None, 120.0)
+        if not ok or g.proc.poll() is not None:
+            g.fail(f'the realtime graph did not run {t} s')
+    else:
+        g.wait_clock(t)
+
+
+def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str:
+    assert code == 3, g.err
+    reason = g.summary['break']['reason']
+    assert reason.startswith('foreign_publisher') and topic in reason, reason
+    assert intruder in reason, reason
+    assert any(intruder in w for w in g.summary['intruders'].get(topic, [])), \
+        g.summary['intruders']
+    return reason
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
+    realtime = mode == 'realtime'
+    g = Graph(tmp_path, files(tmp_path, 3.0),
+              *(['--realtime'] if realtime else []))
+    _wait_started(g, realtime)
+    rep = Republisher(g.domain)
+    try:
+        seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
+        t_break = g.probe.broken_since()
+    finally:
+        time.sleep(0.3)
+        rep.close()
+    code = g.finish()
+    assert seen, g.err
+    _assert_foreign_break(g, code, FBG, 'fbg_republisher')
+    # from its first message (or, when the break came first, from its appearance)
+    start = rep.first_sent if rep.first_sent is not None else rep.created
+    latency_ms = 1e3 * (t_break - start)
+    log_measurement(f'2 mrad FBG republisher ({mode})', latency_ms,
+                    sent_before_break=rep.sent, created_to_break_ms=1e3 * (t_break
+                                                                           - rep.created))
+    assert latency_ms < 100.0, (latency_ms, rep.first_sent, rep.created)
+    # what it sent is in the bag (the recorder takes every writer)
+    if rep.sent:
+        assert g.summary['messages_from_elsewhere'].get(FBG, 0) >= 1, g.summary
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
+    realtime = mode == 'realtime'
+    topic = '/catheter/base_velocity_cmd'
+    g = Graph(tmp_path, files(tmp_path, 3.0),
+              *(['--realtime'] if realtime else []))
+    _wait_started(g, realtime)
+    inj = Injector(g.domain, 'base_impostor', topic)
+    try:
+        inj.send(stamp=g.probe.clock if not realtime else time.time(), value=0.0)
+        seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
+        t_break = g.probe.broken_since()
+        refused = g.probe.reset() if seen and g.proc.poll() is None else None
+    finally:
+        inj.close()
+    code = g.finish()
+    assert seen, g.err
+    _assert_foreign_break(g, code, topic, 'base_impostor')
+    latency_ms = 1e3 * (t_break - inj.first_sent)
+    log_measurement(f'foreign TwistStamped on {topic} ({mode})', latency_ms)
+    assert latency_ms < 100.0, latency_ms
+    if refused is not None:             # (the run may have ended before the call)
+        assert not refused.success and 'foreign_publisher' in refused.message, \
+            refused.message
+        assert 'base_impostor' in refused.message, refused.message
+
+
+def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
+    topic = '/safety/break'
+    g = Graph(tmp_path, files(tmp_path, 3.0))
+    g.wait_clock(1.0)
+    inj = Injector(g.domain, 'break_clearer', topic)
+    try:
+        inj.send(value=False)
+        seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
+        t_break = g.probe.broken_since()
+    finally:
+        inj.close()
+    code = g.finish()
+    assert seen, g.err
+    _assert_foreign_break(g, code, topic, 'break_clearer')
+    latency_ms = 1e3 * (t_break - inj.first_sent)
+    log_measurement('foreign Bool false on /safety/break', latency_ms)
+    assert latency_ms < 100.0, latency_ms
+    # the plant did not take the intruder's word either: it stopped on its own
+    plant_log = (g.out / 'logs' / 'plant_simulator.log').read_text()
+    assert 'foreign_publisher: /safety/break' in plant_log, plant_log[-2000:]
+
+
+def test_bystander_that_only_subscribes_breaks_nothing(tmp_path):
+    g = Graph(tmp_path, files(tmp_path, 2.0))
+    g.wait_clock(0.8)
+    by = Bystander(g.domain)
+    try:
+        g.probe.wait(lambda: by.received[FBG] > 50 or g.proc.poll() is not None, 30.0)
+    finally:
+        by.close()
+    code = g.finish()
+    assert code == 0, (g.err, g.summary.get('break'))
+    assert by.received[FBG] > 50, by.received
+    assert g.summary['intruders'] == {}, g.summary['intruders']

@@ -1,0 +1,142 @@
+"""Outside rclpy nodes for the trust and process-loss tests: an intruder that publishes on
+the graph's topics (its own DDS participant, in the graph's domain, as test_faults.Probe),
+and a watcher that timestamps arrivals (wall time, time.time, as the Probe does)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+FBG = '/fbg/joint_states'
+COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
+            '/coil/injection_rate_cmd')
+
+
+class OutsideNode:
+    """An rclpy node in its own context on ``domain``, spun in a thread."""
+
+    def __init__(self, domain: int, name: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        import rclpy
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+class Republisher(OutsideNode):
+    """The issue's intruder: republishes each genuine FBG sample with dq1 + 2 mrad, same
+    stamp. ``created``: when its publisher was made; ``first_sent``: its first message."""
+
+    def __init__(self, domain: int, name: str = 'fbg_republisher', offset: float = 0.002):
+        super().__init__(domain, name)
+        from sensor_msgs.msg import JointState
+        from coil_deploy.ros.common import topic_qos
+        self.offset, self.sent, self.first_sent = offset, 0, None
+        self._done: set = set()
+        self.created = time.time()
+        self.pub = self.node.create_publisher(JointState, FBG, topic_qos(FBG))
+        self.node.create_subscription(JointState, FBG, self._on_fbg, topic_qos(FBG))
+
+    def _on_fbg(self, msg) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if key in self._done:
+            return                          # our own copy coming back
+        self._done.add(key)
+        msg.position = [msg.position[0] + self.offset] + list(msg.position[1:])
+        if self.first_sent is None:
+            self.first_sent = time.time()
+        self.pub.publish(msg)
+        self.sent += 1
+
+
+class Injector(OutsideNode):
+    """Publishes one plausible message on ``topic`` (a TwistStamped command or a Bool)."""
+
+    def __init__(self, domain: int, name: str, topic: str) -> None:
+        super().__init__(domain, name)
+        from coil_deploy.contract.topics import BY_NAME
+        from coil_deploy.ros.common import message_class, topic_qos
+        self.topic = topic
+        self.cls = message_class(BY_NAME[topic].type)
+        self.created = time.time()
+        self.pub = self.node.create_publisher(self.cls, topic, topic_qos(topic))
+        self.first_sent = None
+
+    def send(self, stamp: float = 0.0, value=0.0) -> None:
+        msg = self.cls()
+        if hasattr(msg, 'header'):
+            sec = math.floor(stamp)
+            msg.header.stamp.sec = int(sec)
+            msg.header.stamp.nanosec = int(round((stamp - sec) * 1e9))
+            msg.twist.linear.x = float(value)
+        else:
+            msg.data = bool(value)
+        if self.first_sent is None:
+            self.first_sent = time.time()
+        self.pub.publish(msg)
+
+
+class Bystander(OutsideNode):
+    """Only subscribes (as ros2 topic echo does): never a writer."""
+
+    def __init__(self, domain: int, topics=(FBG, '/safety/break')) -> None:
+        super().__init__(domain, 'quiet_bystander')
+        from coil_deploy.contract.topics import BY_NAME
+        from coil_deploy.ros.common import message_class, topic_qos
+        self.received = {t: 0 for t in topics}
+        for t in topics:
+            self.node.create_subscription(message_class(BY_NAME[t].type), t,
+                                          lambda m, t=t: self._count(t), topic_qos(t))
+
+    def _count(self, topic: str) -> None:
+        self.received[topic] += 1
+
+
+class Watcher(OutsideNode):
+    """Arrival times (time.time) of the commands, FBG samples and the plant's final
+    report."""
+
+    def __init__(self, domain: int, realtime: bool = False) -> None:
+        super().__init__(domain, 'loss_watcher')
+        from coil_deploy.contract.topics import BY_NAME
+        from coil_deploy.ros.common import message_class, qos
+        self.arrivals: dict[str, list[float]] = {t: [] for t in COMMANDS + (FBG,)}
+        self.plant_final: tuple[float, dict] | None = None
+        for t in self.arrivals:
+            # no liveliness lease requested: matches lockstep and realtime writers
+            self.node.create_subscription(message_class(BY_NAME[t].type), t,
+                                          lambda m, t=t: self.arrivals[t].append(time.time()),
+                                          qos(BY_NAME[t].role))
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                      qos('status'))
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            kv = {v.key: v.value for v in st.values}
+            if st.name == 'plant_simulator' and kv.get('finished') == 'true' \
+                    and self.plant_final is None:
+                self.plant_final = (time.time(), kv)
+
+    def last_after(self, topics, t0: float) -> float | None:
+        """The latest arrival on ``topics`` after ``t0``, or None."""
+        late = [a for t in topics for a in self.arrivals[t] if a > t0]
+        return max(late) if late else None

@@ -289,7 +289,7 @@ def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
     assert code == 3, g.err
     s, bag = g.summary, g.bag
     reason = s['break']['reason']
-    assert reason.startswith('heartbeat_lost') and 'lost liveliness' in reason, reason
+    assert reason.startswith('heartbeat_lost') and 'process is gone (bond closed)' in reason, reason
     assert any(t in reason for t in topics), reason
     assert victim in s['lost_nodes']
     latency = ms_after_last_message(reason)
@@ -323,7 +323,7 @@ def test_killed_supervisor_trips_the_dead_man_switch_within_100ms(tmp_path):
     assert code == 3, g.err
     s, bag = g.summary, g.bag
     reason = s['break']['reason']
-    assert reason.startswith('supervisor_lost') and 'lost liveliness' in reason, reason
+    assert reason.startswith('supervisor_lost') and 'process is gone (bond closed)' in reason, reason
     assert 'safety_supervisor' in s['lost_nodes']
     latency = ms_after_last_message(reason)
     log_measurement('kill -9 safety_supervisor', latency)

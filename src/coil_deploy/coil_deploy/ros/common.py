@@ -141,36 +141,6 @@ class TickInputs:
         return None if self.latest_tick is None else self.by_tick[self.latest_tick]
 
 
-def finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
-
-
-# A controller never computes from a sample that cannot be a measurement (the supervisor
-# breaks on it, core.sensor_checks): it holds the last plausible one instead, so its
-# outputs stay finite and bounded. The limits are physical, not tuning: a relative bend
-# beyond pi, a base displacement beyond the 1 m the scenario range allows.
-def plausible_bends(bends) -> bool:
-    return len(bends) == 2 and all(math.isfinite(b) and abs(b) <= math.pi for b in bends)
-
-
-def plausible_w(w: float) -> bool:
-    return math.isfinite(w) and abs(w) <= 1.0
-
-
-class Plausible:
-    """The last plausible value of one input, and what was refused last."""
-
-    def __init__(self, check) -> None:
-        self.check, self.value, self.refused = check, None, None
-
-    def __call__(self, value):
-        if self.check(value):
-            self.value, self.refused = value, None
-            return value
-        self.refused = value
-        return self.value
-
-
 def make_executor():
     """rclpy's EventsExecutor (about half the latency and CPU of the single-threaded one
     here); COIL_DEPLOY_EXECUTOR=single selects SingleThreadedExecutor."""
@@ -255,6 +225,11 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args=None) -> 
             start = getattr(node, 'on_start', None)
             if start:
                 start()
+        # what start-up built lives for the whole run: out of the collector's sight, so
+        # that a full collection does not stop every callback (82 ms seen in a container)
+        import gc
+        gc.collect()
+        gc.freeze()
         try:
             # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 in a process's main
             # thread neither delivers across processes nor returns on SIGINT (measured).

@@ -18,11 +18,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock as RosClock, ClockType
-from std_msgs.msg import Bool
 
 from coil_deploy.contract import wire
 from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
-from coil_deploy.ros.bond import BondWatch
+from coil_deploy.ros.bond import BondServer, BondWatch
 from coil_deploy.ros.common import (TickInputs, bool_value, declare_mode,
                                       declare_scenario_parameters, repeating, stamp_ns,
                                       status_broken, subscribe, tick_of, topic_qos)
@@ -73,6 +72,9 @@ class ControlNode(ManagedNode):
         self.plant_bond, self.orchestrator_bond = BondWatch(BOND_PLANT), \
             BondWatch(BOND_ORCHESTRATOR)
         self.plant_lost_reported = False
+        # this node's own bond: the supervisor learns of its death at once (a stalled
+        # process keeps it; closed with a goodbye on an orderly stop, ``on_exit``)
+        self.own_bond = BondServer(self.node_name)
         self.safety_untrusted = ''          # a foreign writer on /safety/*: its finding
         self.create_timer(0.01, self._watch_bonds, clock=steady)
         if not self.realtime:
@@ -129,6 +131,12 @@ class ControlNode(ManagedNode):
 
     def commands_stopped(self) -> bool:
         return self.plant_bond.lost or bool(self.safety_untrusted)
+
+    def on_exit(self) -> None:
+        """Stopping in order (run_node at exit): the watchers are told, not alarmed."""
+        bond = getattr(self, 'own_bond', None)
+        if bond is not None:
+            bond.close()
 
     def _watch_bonds(self) -> None:
         """10 ms: connect the bonds; report a loss (the commands stopped already)."""

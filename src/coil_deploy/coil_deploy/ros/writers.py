@@ -31,6 +31,7 @@ the supervisor, whose verdict is a break whatever it computes, keeps the lockste
 
 from __future__ import annotations
 
+import os
 import time
 
 from rclpy.clock import Clock as RosClock, ClockType
@@ -48,6 +49,8 @@ UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless (onc
 ACTIVATION_WAIT_S = 2.0
 UNKNOWN = ('_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_')
 ACTIVATION_TOPIC = '/safety/status'
+# COIL_DEPLOY_WRITERS_DEBUG=1: log every graph read (what get_publishers_info_by_topic gave)
+DEBUG = os.environ.get('COIL_DEPLOY_WRITERS_DEBUG') == '1'
 
 
 class WriterGuard:
@@ -101,6 +104,10 @@ class WriterGuard:
                     continue
                 who = ('', '')
             endpoints.append((who[0], who[1], gid))
+        if DEBUG:
+            self.node.get_logger().info(
+                f'writers {topic}: graph {[(n, ns, g.hex()[:8]) for n, ns, g in endpoints]}'
+                f'{" + nameless" if nameless else ""} (active {self.ids.active})')
         if nameless:
             self.suspect.add(topic)
         else:
@@ -151,7 +158,15 @@ class WriterGuard:
         inp = self.ids.inputs[topic]
         if topic in self.suspect or not inp.present:
             self.refresh(topic)                  # a new writer, or no graph read yet
-        if topic in self.suspect and self.ids.active:
+        if not self.ids.active:
+            # before activation (the plant has not started): only a named writer of a node
+            # the wiring does not expect drops a sample. A writer still nameless here is
+            # judged at activation; dropping its sample would lose a transient-local
+            # tick-0 output for good (measured: growth@0 at start-up, a stalled lockstep)
+            ok = not any(w.topic == topic and w.node for w in self.ids.foreign_present())
+            inp.accepted += ok
+            inp.dropped += not ok
+        elif topic in self.suspect:
             inp.dropped += 1
             ok = False
         else:

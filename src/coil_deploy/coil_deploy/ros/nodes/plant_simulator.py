@@ -85,6 +85,7 @@ class PlantSimulator(ManagedNode):
         self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
         # the supervisor's loss, by the lost-node policy (core/safety/liveness.py)
         self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
+        self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
         self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
         self.recorded_tick = -1
@@ -208,6 +209,17 @@ class PlantSimulator(ManagedNode):
         """The supervisor's writer has lost liveliness and its verdict is due and missing
         (lockstep: the verdict of the waiting tick; realtime: none for two control periods):
         it is gone. (A lease missed under load alone, the verdict still coming, is not.)"""
+        # First line: the supervisor's process is gone, its bond closed (ros/bond.py)
+        self.supervisor_bond.poll()
+        if self.supervisor_bond.lost and self.started and not self.finished:
+            now = time.monotonic()
+            since = now - self.last_arrival.get(SUPERVISOR, now)
+            self._deadman(f'its process is gone (bond closed), {since * 1e3:.0f} ms after '
+                          'its last message')
+            return
+        if self.supervisor_bond.connected:
+            return          # a lease lost while the bond holds: a stall, not a death
+        # Second line, liveliness: a supervisor whose bond never connected
         watch = self.liveness.watch(SUPERVISOR)
         if watch.lost_since is None or not self.started or self.finished \
                 or (self.status.latest_tick or 0) < ARM_TICKS * self.P:

@@ -20,6 +20,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.ros.bond import BondWatch
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
@@ -38,6 +39,12 @@ from coil_deploy.contract.topics import (ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVE
 WATCHED = {'/coil/growth': ('growth',), '/catheter/tendon_torque_cmd': ('torque',
                                                                         'force_estimate'),
            '/catheter/base_velocity_cmd': ('wdot',), '/coil/injection_rate_cmd': ('injection',)}
+
+
+# The node that publishes each watched output (its process bond is named after it)
+WATCHED_NODES = {'/coil/growth': 'growth_estimator', '/catheter/tendon_torque_cmd':
+                 'joint_controller', '/catheter/base_velocity_cmd': 'base_controller',
+                 '/coil/injection_rate_cmd': 'operator_console'}
 
 
 class SafetySupervisorNode(ControlNode):
@@ -65,6 +72,8 @@ class SafetySupervisorNode(ControlNode):
         self._verdict_wall = time.monotonic()
         # lost-node policy (core/safety/liveness.py) over the watched writers' events
         self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
+        # the watched nodes' process bonds (ros/bond.py), by watched topic
+        self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
 
     def configure_endpoints(self) -> None:
@@ -165,6 +174,26 @@ class SafetySupervisorNode(ControlNode):
         if self.step.last_inputs is None:
             return          # (before the start, start-up load can starve DDS of a lease)
         now = time.monotonic()
+        # First line: a watched node's process is gone, its bond socket closed by the
+        # kernel (ros/bond.py). Certain and immediate; a stalled process keeps its bond.
+        dead = []
+        for topic, bond in self.node_bonds.items():
+            bond.poll()
+            if bond.lost and WATCHED[topic][0] not in self.step.silent:
+                dead.append(topic)
+        if dead and not (self.next_tick > self.end_tick):
+            since = max(now - self.last_arrival.get(t, now) for t in dead)
+            how = 'its process is gone (bond closed)'
+            if self.realtime:
+                if not self.core.state.broken:
+                    self.core.force_break(self._now_t(), self._lost_text(
+                        [WATCHED[t][0] for t in dead], since=since, how=how))
+                    self._publish_now()
+            elif self.next_tick > 0:
+                k = self.next_tick
+                self._lost(k, [f'{WATCHED[t][0]}@{k - self.P}' for t in dead], None, since,
+                           how)
+            return
         if self.realtime:
             # realtime: no leases (they cost latency here); a node silent for longer than
             # supervisor.heartbeat_timeout is lost (a live node stalls ~100 ms here)
@@ -181,7 +210,9 @@ class SafetySupervisorNode(ControlNode):
         for topic in WATCHED:
             if topic in self.last_arrival:
                 self.liveness.arrived(topic, self.last_arrival[topic])
-        lost = self.liveness.candidates(now)
+        # Second line, liveliness: only for a node whose bond never connected (one on
+        # another host); a lease lost by a node whose bond holds is a stall, not a death
+        lost = [t for t in self.liveness.candidates(now) if not self.node_bonds[t].connected]
         if not lost:
             return
         gone = self.liveness.gone(now)
@@ -249,12 +280,12 @@ class SafetySupervisorNode(ControlNode):
             self._lost(k, missing, waited)
 
     def _lost(self, k: int, missing: list[str], waited: float | None,
-              since: float | None = None) -> None:
-        """Break for a lost node (watchdog: ``waited`` s without its output; liveliness:
-        None) and go on from the sensors alone."""
+              since: float | None = None, how: str | None = None) -> None:
+        """Break for a lost node (watchdog: ``waited`` s without its output; bond or
+        liveliness: None) and go on from the sensors alone."""
         s = self.sched
         names = sorted(set(self.step.silent) | {m.split('@')[0] for m in missing})
-        self.step.lost(names, self._lost_text(names, k - self.P, waited, since))
+        self.step.lost(names, self._lost_text(names, k - self.P, waited, since, how))
         sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
                                              self.fluoro.get(s.fluoro_tick(k)) is not None)
         if sensors_in:
@@ -272,10 +303,11 @@ class SafetySupervisorNode(ControlNode):
             self.done[prev] = outputs
 
     def _lost_text(self, names: list[str], tick: int | None = None,
-                   waited: float | None = None, since: float | None = None) -> str:
+                   waited: float | None = None, since: float | None = None,
+                   how: str | None = None) -> str:
         when = '' if tick is None else f' for t = {tick * self.sched.h:.3f} s'
-        how = (f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} ms)'
-               if waited is None else f'within {waited * 1e3:.0f} ms')
+        how = how or (f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} ms)'
+                      if waited is None else f'within {waited * 1e3:.0f} ms')
         if since is not None:
             how += f', {since * 1e3:.0f} ms after its last message'
         return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'

@@ -75,8 +75,8 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
                     sent_before_break=rep.sent, created_to_break_ms=1e3 * (t_break
                                                                            - rep.created))
     assert latency_ms < 100.0, (latency_ms, rep.first_sent, rep.created)
-    # what it sent is in the bag (the recorder takes every writer)
-    if rep.sent:
+    # what it sent is in the bag (the recorder takes every writer it has matched)
+    if rep.sent_matched:
         assert g.summary['messages_from_elsewhere'].get(FBG, 0) >= 1, g.summary
 
 

@@ -50,6 +50,7 @@ class Republisher(OutsideNode):
         from sensor_msgs.msg import JointState
         from coil_deploy.ros.common import topic_qos
         self.offset, self.sent, self.first_sent = offset, 0, None
+        self.sent_matched = 0
         self._done: set = set()
         self.created = time.time()
         self.pub = self.node.create_publisher(JointState, FBG, topic_qos(FBG))
@@ -63,8 +64,12 @@ class Republisher(OutsideNode):
         msg.position = [msg.position[0] + self.offset] + list(msg.position[1:])
         if self.first_sent is None:
             self.first_sent = time.time()
+        # sent while matched with every reader of the topic in the graph (the recorder's
+        # among them): only those are sure to be in the bag (a volatile topic)
+        matched = self.pub.get_subscription_count() >= max(3, self.node.count_subscribers(FBG))
         self.pub.publish(msg)
         self.sent += 1
+        self.sent_matched += matched
 
 
 class Injector(OutsideNode):

@@ -164,6 +164,14 @@ class GraphRun:
             self.recorder = Recorder(str(self.out / 'bag'), context=self.context,
                                      use_sim_time=not self.realtime)
             self.executor.add_node(self.recorder)
+        if self.rt_priority and self.realtime:
+            # the recorder keeps up with the nodes (its reader's history is bounded),
+            # below their loops: SCHED_FIFO priority - 10 for this process's threads
+            from coil_deploy.ros.realtime import configure_process
+            refused = configure_process(max(1, self.rt_priority - 10))
+            if refused:
+                print(f'warning: recorder/monitor threads not on SCHED_FIFO: {refused[0]}',
+                      file=sys.stderr)
         self._stop_spin = False
         self._spin_thread = threading.Thread(target=self._spin, daemon=True)
         self._spin_thread.start()
@@ -309,10 +317,24 @@ class GraphRun:
         for topic in TOPICS:
             allowed = set(publishers_of(topic.name))
             for info in self.monitor.get_publishers_info_by_topic(topic.name):
+                if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+                    continue                # (named at the next scan)
                 if info.node_name not in allowed:
                     who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                     if who not in found.setdefault(topic.name, []):
                         found[topic.name].append(who)
+
+    def _intruders(self) -> dict:
+        """The scan's intruders and the nodes' findings (a writer that came and went
+        between two scans is still named by the node that saw it)."""
+        out = {t: list(w) for t, w in getattr(self, 'intruders', {}).items()}
+        for topic, found in sorted(getattr(self.monitor, 'intruders', {}).items()):
+            out.setdefault(topic, []).extend(sorted(found - set(out.get(topic, []))))
+        for topic, found in out.items():    # a writer named later: not again by GID
+            out[topic] = [w for w in found if not (w.startswith('an unknown writer (GID ')
+                          and any(w[len('an unknown writer '):] in o for o in found
+                                  if o != w))]
+        return out
 
     def _drain(self, timeout: float = 30.0) -> None:
         """Wait until the recorder has written /clock up to the plant's final tick: the
@@ -365,6 +387,9 @@ class GraphRun:
         if self.context is not None:
             import rclpy
             rclpy.try_shutdown(context=self.context)
+        if self.rt_priority and self.realtime:
+            from coil_deploy.ros.realtime import normal_process
+            normal_process()
 
     # -- summary -------------------------------------------------------------------------
     def published_messages(self) -> dict:
@@ -397,7 +422,7 @@ class GraphRun:
                  'lost_nodes': dict(self.lost),
                  # publishers the wiring does not allow, seen on the graph during the run
                  # (their samples are in the bag: the evidence; messages_from_elsewhere)
-                 'intruders': dict(getattr(self, 'intruders', {})),
+                 'intruders': self._intruders(),
                  'killed_at_stop': list(getattr(self, 'killed', []))}
         extra['processes'] = {exe: [n for n, h in self.hosts.items() if h == exe]
                               for exe in self.procs}

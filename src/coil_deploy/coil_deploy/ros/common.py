@@ -281,10 +281,19 @@ def apply_realtime(node: Node) -> None:
     priority = node.get_parameter('realtime.priority').value
     if not priority:
         return
+    if not (node.has_parameter('realtime') and node.get_parameter('realtime').value):
+        # lockstep has no deadlines, and a graph busy computing on SCHED_FIFO is stopped
+        # for 50 ms a second by the kernel's RT bandwidth limit (sched_rt_runtime_us):
+        # that broke a composed lockstep run on heartbeat_lost (measured)
+        node.get_logger().info(f'realtime.priority {priority}: not applied in lockstep '
+                               '(no deadlines; normal scheduling)')
+        return
     from coil_deploy.ros.realtime import configure_process, configure_thread, warning_once
     cpu = node.get_parameter('realtime.cpu').value if node.has_parameter('realtime.cpu') \
         else -1
-    setup = configure_thread(priority, () if cpu < 0 else (cpu,))
+    lock = node.get_parameter('realtime.lock_memory').value \
+        if node.has_parameter('realtime.lock_memory') else True
+    setup = configure_thread(priority, () if cpu < 0 else (cpu,), lock=lock)
     if setup.fifo:          # the middleware's threads too: they deliver every message
         setup.refused += configure_process(priority)
     warning = warning_once(setup)

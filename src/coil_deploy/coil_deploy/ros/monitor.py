@@ -26,6 +26,7 @@ class Monitor(Node):
         self.t0_ns: int | None = None
         self.break_record: dict | None = None
         self.latencies: list[float] = []
+        self.intruders: dict[str, set] = {}     # topic -> descriptions (writer findings)
         self.realtime = not use_sim_time
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                  topic_qos('/diagnostics'))
@@ -58,6 +59,12 @@ class Monitor(Node):
                 self.outcome = kv.get('outcome', 'unknown')
                 self.plant_report = kv
                 self.finished.set()
+            if st.name.endswith('/writers') and kv.get('intruder'):
+                # a node's writer-identity finding (ros/writers.py): for summary.json
+                self.intruders.setdefault(kv.get('topic', '?'), set()).add(kv['intruder'])
+            if st.name == 'safety_supervisor' and kv.get('amends') == 'true' \
+                    and self.break_record is not None:
+                self.break_record['reason'] = kv.get('reason', st.message)   # now named
             if st.name == 'safety_supervisor' and kv.get('broken') == 'true' \
                     and self.break_record is None:
                 self.break_record = {'time': stamp_ns(msg) * 1e-9, 'reason': kv.get(

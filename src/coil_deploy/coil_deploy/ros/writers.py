@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import replace
 
 from rclpy.clock import Clock as RosClock, ClockType
 
 from coil_deploy.contract import wire
 from coil_deploy.contract.sros2_policy import publishers_of
 from coil_deploy.contract.topics import SAFETY_RELEVANT
-from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity
+from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity, gid_key
 
 POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
 UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless (once active)
@@ -66,6 +67,7 @@ class WriterGuard:
         self.dropped = 0
         self._reported_dropped = 0
         self.findings: list = []
+        self.unnamed: dict = {}     # (topic, GID key) -> a finding that named no node
         self.activation_asked: float | None = None
         self._judge_nameless = False
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
@@ -104,17 +106,41 @@ class WriterGuard:
                     continue
                 who = ('', '')
             endpoints.append((who[0], who[1], gid))
+            if who[0] and self.unnamed:
+                self._named(topic, gid, who)
         if DEBUG:
-            self.node.get_logger().info(
-                f'writers {topic}: graph {[(n, ns, g.hex()[:8]) for n, ns, g in endpoints]}'
-                f'{" + nameless" if nameless else ""} (active {self.ids.active})')
+            seen = ([(n, ns, g.hex()[:8]) for n, ns, g in endpoints], nameless)
+            if self.__dict__.setdefault('_seen', {}).get(topic) != seen:
+                self._seen[topic] = seen
+                self.node.get_logger().info(f'writers {topic}: graph {seen[0]}'
+                                            f'{" + nameless" if nameless else ""} '
+                                            f'(active {self.ids.active})')
         if nameless:
             self.suspect.add(topic)
         else:
             self.suspect.discard(topic)
         self._handle(self.ids.publishers_seen(topic, endpoints, now))
 
+    def _named(self, topic: str, gid: bytes, who: tuple[str, str]) -> None:
+        """A writer reported by GID (its name was not known within UNKNOWN_NAME_S) has
+        a name now: report it again, named, and let the node amend its break reason."""
+        finding = self.unnamed.pop((topic, gid_key(gid)), None)
+        if finding is None:
+            return
+        named = replace(finding.writer, node=who[0], namespace=who[1])
+        late_ms = 1e3 * (time.monotonic() - finding.t)
+        text = f'{finding.text}: it is {named.describe()} (named {late_ms:.0f} ms later)'
+        self.node.get_logger().error(f'{self.name}: {text}')
+        react = getattr(self.node, 'on_foreign_writer_named', None)
+        if react is not None:
+            react(finding, named, late_ms)
+        self.report(replace(finding, writer=named, text=text))
+
     def poll(self) -> None:
+        if DEBUG:
+            self.polls = getattr(self, 'polls', 0) + 1
+            if self.polls % 20 == 1:
+                self.node.get_logger().info(f'writers: poll {self.polls}')
         if self.activation_asked is not None and not self.ids.active:
             self.activate()
             return
@@ -182,6 +208,8 @@ class WriterGuard:
     def _handle(self, findings) -> None:
         for f in findings:
             self.findings.append(f)
+            if not f.writer.node:
+                self.unnamed[(f.topic, f.writer.gid)] = f
             self.node.get_logger().error(f'{self.name}: {f.text}')
             react = getattr(self.node, 'on_foreign_writer', None)
             if react is not None:

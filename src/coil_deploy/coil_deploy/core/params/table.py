@@ -254,6 +254,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('realtime.cpu', -1, "CPU the node's loop threads are pinned to when "
               'realtime.priority > 0; -1: not pinned (the scheduler places them)', '',
               kind='int', low=-1, high=1023),
+    ParamSpec('realtime.lock_memory', True, 'with realtime.priority > 0: mlockall(MCL_CURRENT '
+              '| MCL_FUTURE), no page fault in a loop; costs resident memory (every mapping '
+              'is faulted in: about 4x per node process, measured)', kind='bool'),
     # Initial state (Table 3-1)
     ParamSpec('initial.joint_angles', [PI / 3.5, PI / 3], 'absolute link angles (q1, q2) at '
               't = 0', 'rad', kind='double_array', length=2, low=-2 * PI, high=2 * PI,

@@ -47,6 +47,7 @@ from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.bag.markers import RclpyBackend
 
 NAME = 'plant_simulator'
+REALTIME_WARMUP_S = 0.05    # half the supervisor's default sensor timeout (wall time)
 SUPERVISOR = '/safety/status'
 # re-sends of one tick's samples while the lockstep stalls: fewer than the copies the
 # supervisor's sample checks take for a burst
@@ -490,7 +491,16 @@ class PlantSimulator(ManagedNode):
         if self.realtime and self._rt_loop is not None and self._rt_loop.passes:
             import numpy as np
             lag = 1e-6 * np.asarray(self._rt_loop.lateness_ns)
+            import os
+            if os.environ.get('COIL_DEPLOY_PROFILE'):        # where the misses were
+                worst = np.argsort(lag)[-10:]
+                print('profile worst loop passes (pass, lateness ms): ' + ', '.join(
+                    f'{i}: {lag[i]:.1f}' for i in sorted(worst)), flush=True)
+                print('profile first latencies (ms): ' + ', '.join(
+                    f'{x:.1f}' for x in self.latencies[:40]), flush=True)
             values += [('deadline_misses', str(self._rt_loop.deadline_misses)),
+                       ('wakeup_lateness_max_ms', f'{lag.max():.4f}'),
+                       ('warmup_ms', f'{getattr(self, "warmup_ms", 0.0):.1f}'),
                        ('loop_passes', str(self._rt_loop.passes)),
                        ('wakeup_lateness_p99_ms', f'{np.percentile(lag, 99):.4f}'),
                        ('realtime_setup', getattr(self, 'rt_setup', 'normal scheduling'))]
@@ -515,15 +525,34 @@ class PlantSimulator(ManagedNode):
         physics on the absolute 1 ms grid from t_wall0 until the procedure ends."""
         from coil_deploy.ros.realtime import configure_thread, warning_once
         v = self.values
-        cpu = v['realtime.cpu']
-        setup = configure_thread(v['realtime.priority'], () if cpu < 0 else (cpu,))
+        cpu, priority = v['realtime.cpu'], v['realtime.priority']
+        # one above every node's executor: this loop alone has a deadline every 1 ms, and
+        # a FIFO thread is not preempted by others of its own priority
+        setup = configure_thread(min(99, priority + 1) if priority else 0,
+                                 () if cpu < 0 else (cpu,), lock=v['realtime.lock_memory'])
+        # the executor thread's callbacks hand the GIL over within 0.2 ms, not 5 ms
+        import sys
+        sys.setswitchinterval(2e-4)
         self.rt_setup = setup.describe()
         warning = warning_once(setup)
         if warning:
             self.get_logger().warning(f'loop thread: {warning}')
         elif setup.priority and not setup.refused:
             self.get_logger().info(f'loop thread: {self.rt_setup}')
+        # Warm-up: tick 0's samples out, and the grid starts once the joint controller
+        # has answered (at most REALTIME_WARMUP_S): the first sample through each node
+        # costs tens of ms (first-call work), which held commands back 30 ms at the start
+        # and broke R4-A on bend_limit within 0.1 s (measured)
+        with self._rt_lock:
+            self._wall_ns0 = self.get_clock().now().nanoseconds
+            self._publish_tick()
+        warm_until = time.monotonic() + REALTIME_WARMUP_S
+        while self.torque.latest_tick is None and time.monotonic() < warm_until \
+                and not self._rt_loop.stop.is_set():
+            time.sleep(0.0005)
         with self._rt_lock:             # the stamps' origin and the grid's, together
+            self.warmup_ms = 1e3 * (time.monotonic() + REALTIME_WARMUP_S - warm_until)
+            self.latencies.clear()      # the procedure's commands only
             self._wall_ns0 = self.get_clock().now().nanoseconds
             t0_ns = time.monotonic_ns()
         self._rt_loop.run(t0_ns=t0_ns)

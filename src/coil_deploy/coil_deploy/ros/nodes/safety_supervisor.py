@@ -363,6 +363,21 @@ class SafetySupervisorNode(ControlNode):
             return                          # elsewhere: dropped and reported only
         self._break_now(finding.text)
 
+    def on_foreign_writer_named(self, finding, named, late_ms: float) -> None:
+        """The intruder of a break reported by GID (its node name came later, under load
+        up to ~100 ms measured here): the reason names its node from now on, and the
+        amended reason goes out on /diagnostics at once ('amends': summary.json takes it)."""
+        state, old = self.core.state, finding.writer.describe()
+        if not state.broken or old not in state.reason:
+            return
+        state.reason = state.reason.replace(
+            old, f'{named.describe()} (named {late_ms:.0f} ms after the break)', 1)
+        self.get_logger().error(f'break reason amended: {state.reason}')
+        ns = self.get_clock().now().nanoseconds
+        self.pub_diag.publish(wire.diagnostics(ns, [wire.status_entry(
+            'safety_supervisor', 2, state.reason,
+            [('broken', 'true'), ('reason', state.reason), ('amends', 'true')])]))
+
     def accept_foreign_samples(self, topic: str) -> bool:
         """Once broken, the verdict is a break whatever is computed: the samples of a topic
         with a foreign writer keep the lockstep schedule going (never /safety/*: they set

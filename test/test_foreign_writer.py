@@ -4,7 +4,10 @@ An outside node in the graph's domain publishes plausible messages mid-deploymen
 genuine FBG sample again with dq1 + 2 mrad and the same stamp (the issue's intruder), a
 plausible TwistStamped on /catheter/base_velocity_cmd, false on /safety/break. Each must
 end in a ``foreign_publisher`` break naming the topic and the intruder's node, within
-100 ms of its first message; /safety/reset is refused while the intruder is there; a node
+100 ms of its first message or of its appearance (its publisher matched a reader: before
+that DDS discovery is under way and nothing it sends arrives); the node name may come
+later than the break (the graph learns names after endpoints; the reason is amended and
+summary.json has the amended one); /safety/reset is refused while the intruder is there; a node
 that only subscribes changes nothing. The intruders' messages are in the bag (evidence)
 and summary.json lists them.
 """
@@ -60,6 +63,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     _wait_started(g, realtime)
     rep = Republisher(g.domain)
     try:
+        rep.wait_matched()
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
     finally:
@@ -68,8 +72,9 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, FBG, 'fbg_republisher')
-    # from its first message (or, when the break came first, from its appearance)
-    start = rep.first_sent if rep.first_sent is not None else rep.created
+    # from its first message or, when the break came first, from its appearance (its
+    # publisher matched a reader: DDS discovery before that is not the graph's)
+    start = min(t for t in (rep.first_sent, rep.matched or rep.created) if t is not None)
     latency_ms = 1e3 * (t_break - start)
     log_measurement(f'2 mrad FBG republisher ({mode})', latency_ms,
                     sent_before_break=rep.sent, created_to_break_ms=1e3 * (t_break
@@ -89,6 +94,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     _wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)
     try:
+        inj.wait_matched()
         inj.send(stamp=g.probe.clock if not realtime else time.time(), value=0.0)
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
@@ -98,7 +104,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'base_impostor')
-    latency_ms = 1e3 * (t_break - inj.first_sent)
+    latency_ms = 1e3 * (t_break - min(inj.first_sent, inj.matched or inj.first_sent))
     log_measurement(f'foreign TwistStamped on {topic} ({mode})', latency_ms)
     assert latency_ms < 100.0, latency_ms
     if refused is not None:             # (the run may have ended before the call)
@@ -113,6 +119,7 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     g.wait_clock(1.0)
     inj = Injector(g.domain, 'break_clearer', topic)
     try:
+        inj.wait_matched()
         inj.send(value=False)
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
@@ -121,7 +128,7 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'break_clearer')
-    latency_ms = 1e3 * (t_break - inj.first_sent)
+    latency_ms = 1e3 * (t_break - min(inj.first_sent, inj.matched or inj.first_sent))
     log_measurement('foreign Bool false on /safety/break', latency_ms)
     assert latency_ms < 100.0, latency_ms
     # the plant did not take the intruder's word either: it stopped on its own

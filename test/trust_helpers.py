@@ -25,12 +25,26 @@ class OutsideNode:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._stop = False
+        self.matched = None
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
         while not self._stop:
             self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_matched(self, readers: int = 1, timeout: float = 10.0) -> float | None:
+        """Wait until ``self.pub`` has matched ``readers`` subscriptions: from then the
+        graph can know the intruder (before, DDS discovery is still under way: measured
+        up to ~200 ms here, and a message sent then reaches nobody). Returns that time
+        (time.time, also ``self.matched``), or None."""
+        deadline = time.monotonic() + timeout
+        while self.pub.get_subscription_count() < readers:
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.001)
+        self.matched = time.time()
+        return self.matched
 
     def close(self) -> None:
         import rclpy

@@ -22,6 +22,7 @@
             <topic>/coil/growth</topic>
             <topic>/coil/injection_rate_cmd</topic>
             <topic>/contact/force_estimate</topic>
+            <topic>/diagnostics</topic>
             <topic>/fbg/joint_states</topic>
             <topic>/fluoro/base_displacement</topic>
             <topic>/safety/break</topic>

@@ -6,6 +6,7 @@ Used by launch_scripts/bringup.py (the user's entry point) and the graph tests.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from typing import Sequence
 from coil_deploy.app.progress import Progress
 from coil_deploy.contract.exit_codes import EXIT_BREAK, EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID
 from coil_deploy.contract.graph import NODE_NAMES, WIRING, launches
+from coil_deploy.core.safety.writers import gid_hex, gid_key
 
 CONNECT_TIMEOUT_S = 60.0
 SETTLE_S = 1.0
@@ -79,6 +81,7 @@ class GraphRun:
         self.rt_priority, self.composed = rt_priority, composed
         self.hosts: dict[str, str] = {}     # node -> the process (executable) running it
         self.resident_kib: dict[str, int] = {}
+        self.cpu_s: dict[str, float] = {}
         self.procs: dict[str, subprocess.Popen] = {}
         self.lost: dict[str, int] = {}
         self.context = None
@@ -112,9 +115,13 @@ class GraphRun:
             try:
                 with open(f'/proc/{p.pid}/status', encoding='ascii') as f:
                     kib = next(int(line.split()[1]) for line in f if line.startswith('VmRSS:'))
+                with open(f'/proc/{p.pid}/stat', encoding='ascii') as f:
+                    fields = f.read().rsplit(')', 1)[1].split()
             except (OSError, StopIteration, ValueError):
                 continue                   # exited: keep its last sample
             self.resident_kib[name] = kib
+            # user + system CPU time (clock ticks): where the graph's time goes
+            self.cpu_s[name] = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
     def _dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
@@ -164,14 +171,10 @@ class GraphRun:
             self.recorder = Recorder(str(self.out / 'bag'), context=self.context,
                                      use_sim_time=not self.realtime)
             self.executor.add_node(self.recorder)
-        if self.rt_priority and self.realtime:
-            # the recorder keeps up with the nodes (its reader's history is bounded),
-            # below their loops: SCHED_FIFO priority - 10 for this process's threads
-            from coil_deploy.ros.realtime import configure_process
-            refused = configure_process(max(1, self.rt_priority - 10))
-            if refused:
-                print(f'warning: recorder/monitor threads not on SCHED_FIFO: {refused[0]}',
-                      file=sys.stderr)
+        # The recorder and monitor stay on normal scheduling with --rt-priority: recording
+        # every topic keeps a CPU busy, and a SCHED_FIFO thread that never sleeps makes the
+        # kernel throttle all RT threads on its CPU for 50 ms a second
+        # (sched_rt_runtime_us): the plant loop then missed ~50 ms each second (measured)
         self._stop_spin = False
         self._spin_thread = threading.Thread(target=self._spin, daemon=True)
         self._spin_thread.start()
@@ -259,6 +262,7 @@ class GraphRun:
                 self._sample_resident()
                 dead = self._dead()
                 self._scan_writers()
+                self._name_intruder()
                 if self.hosts.get('plant_simulator', 'plant_simulator') in dead:
                     # the supervisor breaks with plant_lost (the plant's bond closed): wait
                     # for it, then end the run as a break
@@ -291,6 +295,7 @@ class GraphRun:
                 time.sleep(0.02)
         finally:
             progress.done()
+        self._name_intruder()
         res.wall_time = time.monotonic() - t_start
         if interrupted.is_set() and not self.monitor.finished.is_set():
             # end the procedure at the plant first (it reports its last tick), then drain
@@ -321,8 +326,26 @@ class GraphRun:
                     continue                # (named at the next scan)
                 if info.node_name not in allowed:
                     who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    self.__dict__.setdefault('_writer_names', {})[
+                        gid_hex(gid_key(bytes(info.endpoint_gid)))] = who
                     if who not in found.setdefault(topic.name, []):
                         found[topic.name].append(who)
+
+    def _name_intruder(self) -> None:
+        """A foreign_publisher break that could only give the intruder's GID (the node
+        that broke had not learnt its name yet: measured up to > 300 ms under load): name
+        it from this process's graph, re-read every loop until it is (the summary's
+        break reason then says both)."""
+        brk = self.monitor.break_info()
+        reason = str((brk or {}).get('reason', ''))
+        m = re.search(r'an unknown writer \(GID ([0-9a-f]+)\)', reason)
+        if m is None:
+            return
+        self._scan_writers(period=0.0)
+        who = getattr(self, '_writer_names', {}).get(m.group(1))
+        if who is not None:
+            brk['reason'] = reason.replace(
+                m.group(0), f'node {who} (GID {m.group(1)}; named by the orchestrator)')
 
     def _intruders(self) -> dict:
         """The scan's intruders and the nodes' findings (a writer that came and went
@@ -387,9 +410,6 @@ class GraphRun:
         if self.context is not None:
             import rclpy
             rclpy.try_shutdown(context=self.context)
-        if self.rt_priority and self.realtime:
-            from coil_deploy.ros.realtime import normal_process
-            normal_process()
 
     # -- summary -------------------------------------------------------------------------
     def published_messages(self) -> dict:
@@ -431,6 +451,7 @@ class GraphRun:
             extra['resident_mb'] = {'total': round(sum(self.resident_kib.values()) / 1024, 1),
                                     'per_process': {n: round(k / 1024, 1) for n, k in
                                                     self.resident_kib.items()}}
+            extra['cpu_s'] = {n: round(c, 2) for n, c in self.cpu_s.items()}
         setup = (getattr(self.monitor, 'plant_report', None) or {}).get('realtime_setup')
         if setup:
             extra['plant_loop_setup'] = setup
@@ -458,8 +479,13 @@ class GraphRun:
                 extra['messages_lost'] = None
                 extra['unreported_nodes'] = unreported
             extra['latency'] = self.monitor.latency_stats()
-            return summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
-                                    extra)
+            out = summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
+                                   extra)
+            named = self.monitor.break_info()
+            if out.get('break') and named and 'an unknown writer (GID' in out['break'][
+                    'reason'] and 'an unknown writer (GID' not in named['reason']:
+                out['break']['reason'] = named['reason']     # the intruder named later
+            return out
         return {'scenario': v['scenario.name'], 'mode': mode, 'outcome': res.outcome,
                 'break': self.monitor.break_info(), 'wall_time_s': res.wall_time,
                 'simulated_time_s': res.sim_time,

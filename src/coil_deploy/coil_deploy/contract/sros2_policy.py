@@ -52,7 +52,8 @@ _CONTROL = ('safety_supervisor', 'joint_controller', 'base_controller', 'growth_
 EDGES_NOT_IN_WIRING: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     '/safety/break': (('safety_supervisor',), _CONTROL + ('plant_simulator',)),
     '/safety/status': ((), ('safety_supervisor',)),
-    '/diagnostics': (_CONTROL + ('plant_simulator',), ()),
+    # the supervisor reads the other nodes' writer-identity findings (ros/writers.py)
+    '/diagnostics': (_CONTROL + ('plant_simulator',), ('safety_supervisor',)),
     '/visualization/markers': (('joint_controller', 'plant_simulator'), ()),
     '/controller/joint_targets': (('joint_controller',), ()),
     '/constraints/feasible_region': (('base_controller',), ()),

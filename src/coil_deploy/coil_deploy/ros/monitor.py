@@ -81,30 +81,57 @@ class Monitor(Node):
     def start_plant(self, timeout: float = 10.0) -> bool:
         return self._call(self.start_client, timeout)
 
+    # the state a transition leads to (lifecycle_msgs/State labels)
+    _GOAL = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+             'cleanup': 'unconfigured', 'shutdown': 'finalized'}
+    ATTEMPT_S = 2.0     # a request or its response can be lost while discovery settles
+
     def lifecycle(self, node: str, transition: str, timeout: float = 10.0) -> str | None:
         """Drive ``node`` through a lifecycle transition ('configure', 'activate', ...) with
-        its standard ~/change_state service; None on success, else why not."""
+        its standard ~/change_state service; None on success, else why not. A call not
+        answered within ATTEMPT_S is retried after asking ~/get_state where the node is
+        (the first request, or its response, can be lost while the graph's discovery
+        settles: seen here once in eight runs with a bystander joining)."""
         from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
-        client = self._lifecycle_clients.get(node)
-        if client is None:
-            client = self._lifecycle_clients[node] = self.create_client(
-                ChangeState, f'/{node}/change_state')
+        from lifecycle_msgs.srv import ChangeState, GetState
+        change = self._client(ChangeState, f'/{node}/change_state')
+        get = self._client(GetState, f'/{node}/get_state')
         t0 = time.monotonic()
-        while not client.service_is_ready():
+        while not change.service_is_ready():
             if time.monotonic() - t0 > timeout:
                 return f'{node}: no /{node}/change_state service after {timeout:.0f} s'
             time.sleep(0.01)
-        request = ChangeState.Request()
-        request.transition.id = getattr(Transition, f'TRANSITION_{transition.upper()}')
-        future = client.call_async(request)
+        goal = self._GOAL[transition]
+        while time.monotonic() - t0 < timeout:
+            request = ChangeState.Request()
+            request.transition.id = getattr(Transition, f'TRANSITION_{transition.upper()}')
+            answer = self._wait(change.call_async(request), self.ATTEMPT_S)
+            if answer is not None and answer.success:
+                return None
+            state = self._state(get)
+            if state == goal:                     # made: a retry, or only the answer lost
+                return None
+            if answer is not None and not (state or '').endswith('ing'):
+                return f'{node}: {transition} refused in state {state} (see its log)'
+            time.sleep(0.05)                      # still transitioning, or not answered
+        return f'{node}: {transition} did not answer within {timeout:.0f} s'
+
+    def _client(self, srv_type, name: str):
+        client = self._lifecycle_clients.get(name)
+        if client is None:
+            client = self._lifecycle_clients[name] = self.create_client(srv_type, name)
+        return client
+
+    def _state(self, get_client) -> str | None:
+        from lifecycle_msgs.srv import GetState
+        answer = self._wait(get_client.call_async(GetState.Request()), self.ATTEMPT_S)
+        return None if answer is None else answer.current_state.label
+
+    @staticmethod
+    def _wait(future, timeout: float):
         done = threading.Event()
         future.add_done_callback(lambda f: done.set())
-        if not done.wait(max(0.0, timeout - (time.monotonic() - t0))):
-            return f'{node}: {transition} did not answer within {timeout:.0f} s'
-        if not (future.result() and future.result().success):
-            return f'{node}: {transition} refused (see its log)'
-        return None
+        return future.result() if done.wait(timeout) else None
 
     def _call(self, client, timeout: float) -> bool:
         future = client.call_async(Trigger.Request())

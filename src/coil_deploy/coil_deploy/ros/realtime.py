@@ -154,16 +154,6 @@ def configure_process(priority: int) -> list[str]:
     return refused
 
 
-def normal_process() -> None:
-    """Every thread of this process back on normal scheduling (after the run: the report
-    is no realtime work)."""
-    for tid in (int(t) for t in os.listdir('/proc/self/task')):
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass
-
-
 def thread_policy(native_id: int) -> int:
     """The scheduling policy of a thread (os.SCHED_FIFO, os.SCHED_OTHER, ...)."""
     return os.sched_getscheduler(native_id)

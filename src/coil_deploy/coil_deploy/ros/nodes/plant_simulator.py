@@ -47,7 +47,9 @@ from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.bag.markers import RclpyBackend
 
 NAME = 'plant_simulator'
-REALTIME_WARMUP_S = 0.05    # half the supervisor's default sensor timeout (wall time)
+REALTIME_WARMUP_S = 0.5     # realtime: the longest warm-up before the 1 ms grid starts
+WARMUP_ANSWERS = 25         # ... ended by this many FBG samples in a row answered
+WARMUP_ANSWER_S = 0.002     # ... each within this time (one control period)
 SUPERVISOR = '/safety/status'
 # re-sends of one tick's samples while the lockstep stalls: fewer than the copies the
 # supervisor's sample checks take for a burst
@@ -270,7 +272,9 @@ class PlantSimulator(ManagedNode):
             with self._rt_lock:
                 self._stop_on_its_own(finding.text, end=False)
         else:
-            self._stop_on_its_own(finding.text, end=finding.topic == SUPERVISOR)
+            # lockstep ends now: the controllers stop commanding on any /safety/* intruder
+            # (ros/control_node.py), so no tick after this one could be computed
+            self._stop_on_its_own(finding.text, end=True)
 
     def _stop_on_its_own(self, why: str, end: bool) -> None:
         """Injection and base motion stop; ``end``: the procedure ends now (lockstep cannot
@@ -539,19 +543,30 @@ class PlantSimulator(ManagedNode):
             self.get_logger().warning(f'loop thread: {warning}')
         elif setup.priority and not setup.refused:
             self.get_logger().info(f'loop thread: {self.rt_setup}')
-        # Warm-up: tick 0's samples out, and the grid starts once the joint controller
-        # has answered (at most REALTIME_WARMUP_S): the first sample through each node
-        # costs tens of ms (first-call work), which held commands back 30 ms at the start
-        # and broke R4-A on bend_limit within 0.1 s (measured)
-        with self._rt_lock:
-            self._wall_ns0 = self.get_clock().now().nanoseconds
-            self._publish_tick()
-        warm_until = time.monotonic() + REALTIME_WARMUP_S
-        while self.torque.latest_tick is None and time.monotonic() < warm_until \
+        # Warm-up on the initial state (the physics does not run yet): tick 0's samples go
+        # out at the sensor rate, stamped with the wall time, until the graph answers each
+        # within WARMUP_ANSWER_S (WARMUP_ANSWERS in a row), at most REALTIME_WARMUP_S.
+        # The first samples through each node cost tens of ms (first-call work, writer
+        # identity activation): on the running grid that held commands back 30-60 ms and
+        # broke R4-A on bend_limit within 0.1 s (measured)
+        period = self.sched.fbg.period * self.sched.h         # the FBG sample period
+        t_warm = time.monotonic()
+        answered = 0
+        while time.monotonic() - t_warm < REALTIME_WARMUP_S and answered < WARMUP_ANSWERS \
                 and not self._rt_loop.stop.is_set():
-            time.sleep(0.0005)
+            with self._rt_lock:
+                self._wall_ns0 = self.get_clock().now().nanoseconds
+                seen = len(self.latencies)
+                self._publish_tick()
+            sent = time.monotonic()
+            while len(self.latencies) == seen and time.monotonic() - sent < period:
+                time.sleep(0.0002)
+            answered = answered + 1 if time.monotonic() - sent < WARMUP_ANSWER_S else 0
+            left = period - (time.monotonic() - sent)
+            if left > 0:
+                time.sleep(left)
         with self._rt_lock:             # the stamps' origin and the grid's, together
-            self.warmup_ms = 1e3 * (time.monotonic() + REALTIME_WARMUP_S - warm_until)
+            self.warmup_ms = 1e3 * (time.monotonic() - t_warm)
             self.latencies.clear()      # the procedure's commands only
             self._wall_ns0 = self.get_clock().now().nanoseconds
             t0_ns = time.monotonic_ns()

@@ -10,6 +10,7 @@ when no rule fails, and says which one does otherwise.
 from __future__ import annotations
 
 import math
+import re
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -87,6 +88,10 @@ class SafetySupervisorNode(ControlNode):
                           ('/coil/injection_rate_cmd', self._on_injection),
                           ('/contact/force_estimate', self._on_force)):
             subscribe(self, topic, cb, self._on_liveliness if topic in WATCHED else None)
+        # the other nodes' writer findings: a node whose participant discovered an
+        # intruder first (measured: the supervisor's saw it > 1 s later, or never, while
+        # the joint controller's dropped its samples and starved the lockstep)
+        subscribe(self, '/diagnostics', self._on_diagnostics)
         self.pub_status = self.create_publisher(DiagnosticArray, '/safety/status',
                                                 q('/safety/status'))
         self.pub_break = self.create_publisher(Bool, '/safety/break', q('/safety/break'))
@@ -363,6 +368,41 @@ class SafetySupervisorNode(ControlNode):
             return                          # elsewhere: dropped and reported only
         self._break_now(finding.text)
 
+    def _on_diagnostics(self, data: bytes) -> None:
+        """A '<node>/writers' status with code foreign_publisher (ros/writers.py report)
+        from another node: break now with its text, saying who saw it."""
+        if b'/writers' not in data or FOREIGN_PUBLISHER.encode() not in data:
+            return                          # (cheap: most diagnostics are not findings)
+        from coil_deploy.contract import cdr
+        try:
+            _, statuses = cdr.read_diagnostic_array(data)
+        except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
+            return
+        for _, name, message, _, kv in statuses:
+            node = name[:-len('/writers')]
+            if not name.endswith('/writers') or node == self.node_name \
+                    or kv.get('code') != FOREIGN_PUBLISHER:
+                continue
+            state = self.core.state
+            if state.broken:
+                # the same intruder named later (its GID in the reason): name it here too
+                m = re.search(r'an unknown writer \(GID ([0-9a-f]+)\)', state.reason)
+                intruder = kv.get('intruder', '')
+                if m and m.group(1) in intruder and not intruder.startswith('an unknown'):
+                    state.reason = state.reason.replace(
+                        m.group(0), f'{intruder} (named by {node})', 1)
+                    self._announce_amended()
+                continue
+            self._break_now(f"{message.split(': it is ')[0]} (seen by {node})")
+
+    def _announce_amended(self) -> None:
+        reason = self.core.state.reason
+        self.get_logger().error(f'break reason amended: {reason}')
+        ns = self.get_clock().now().nanoseconds
+        self.pub_diag.publish(wire.diagnostics(ns, [wire.status_entry(
+            'safety_supervisor', 2, reason,
+            [('broken', 'true'), ('reason', reason), ('amends', 'true')])]))
+
     def on_foreign_writer_named(self, finding, named, late_ms: float) -> None:
         """The intruder of a break reported by GID (its node name came later, under load
         up to ~100 ms measured here): the reason names its node from now on, and the
@@ -372,11 +412,7 @@ class SafetySupervisorNode(ControlNode):
             return
         state.reason = state.reason.replace(
             old, f'{named.describe()} (named {late_ms:.0f} ms after the break)', 1)
-        self.get_logger().error(f'break reason amended: {state.reason}')
-        ns = self.get_clock().now().nanoseconds
-        self.pub_diag.publish(wire.diagnostics(ns, [wire.status_entry(
-            'safety_supervisor', 2, state.reason,
-            [('broken', 'true'), ('reason', state.reason), ('amends', 'true')])]))
+        self._announce_amended()
 
     def accept_foreign_samples(self, topic: str) -> bool:
         """Once broken, the verdict is a break whatever is computed: the samples of a topic

@@ -14,6 +14,7 @@ and summary.json lists them.
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -45,6 +46,13 @@ def _wait_started(g: Graph, realtime: bool, t: float = 1.0) -> None:
         g.wait_clock(t)
 
 
+def _readers(g: Graph, topic: str) -> int:
+    """The subscriptions of ``topic`` in the running graph (the probe's view: it has
+    seen the whole graph for a second): an intruder matched with all of them can be seen
+    by every node; the latency is counted from then."""
+    return len(g.probe.node.get_subscriptions_info_by_topic(topic))
+
+
 def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str:
     assert code == 3, g.err
     reason = g.summary['break']['reason']
@@ -63,7 +71,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     _wait_started(g, realtime)
     rep = Republisher(g.domain)
     try:
-        rep.wait_matched()
+        rep.wait_matched(_readers(g, FBG) + 1)          # (+ its own subscription)
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
     finally:
@@ -94,7 +102,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     _wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)
     try:
-        inj.wait_matched()
+        inj.wait_matched(_readers(g, topic))
         inj.send(stamp=g.probe.clock if not realtime else time.time(), value=0.0)
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
@@ -119,7 +127,7 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     g.wait_clock(1.0)
     inj = Injector(g.domain, 'break_clearer', topic)
     try:
-        inj.wait_matched()
+        inj.wait_matched(_readers(g, topic))
         inj.send(value=False)
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
@@ -131,9 +139,14 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     latency_ms = 1e3 * (t_break - min(inj.first_sent, inj.matched or inj.first_sent))
     log_measurement('foreign Bool false on /safety/break', latency_ms)
     assert latency_ms < 100.0, latency_ms
-    # the plant did not take the intruder's word either: it stopped on its own
+    # the plant did not take the intruder's word: the procedure ended in the break (when
+    # the plant's own participant discovered the intruder first, it stopped on its own;
+    # discovery order between processes is DDS's, so either may come first)
     plant_log = (g.out / 'logs' / 'plant_simulator.log').read_text()
-    assert 'foreign_publisher: /safety/break' in plant_log, plant_log[-2000:]
+    assert g.summary['outcome'] == 'break', g.summary['outcome']
+    assert re.search(r'procedure finished at t = [0-9.]+ s: break', plant_log), plant_log[-2000:]
+    t_end = float(re.search(r'procedure finished at t = ([0-9.]+) s', plant_log).group(1))
+    assert t_end <= g.summary['break']['time'] + 0.25 + 1e-6, (t_end, g.summary['break'])
 
 
 def test_bystander_that_only_subscribes_breaks_nothing(tmp_path):

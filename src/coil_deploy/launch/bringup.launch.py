@@ -2,7 +2,7 @@
 
     ros2 launch coil_deploy bringup.launch.py scenario:=r4a_deployment
         [overrides:=a.yaml,b.yaml] [realtime:=false] [start:=true] [record:=true]
-        [report:=true] [out:=DIR]
+        [report:=true] [out:=DIR] [rt_priority:=0] [composed:=false]
 
 The same graph as launch_scripts/bringup.py: the node list, the executables and every
 ``--ros-args`` come from coil_deploy.contract.graph (NODE_NAMES, ros_arguments), the single
@@ -33,7 +33,8 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from coil_deploy.contract.graph import NODE_NAMES, PACKAGE, ros_arguments
+from coil_deploy.contract.graph import (COMPOSITIONS, CONTAINER, NODE_NAMES, PACKAGE,
+                                        container_arguments, ros_arguments)
 
 ORCHESTRATOR = 'start_plant'
 DEFAULT_SCENARIO = 'r4a_deployment'
@@ -49,6 +50,10 @@ ARGUMENTS = (
     ('record', 'true', 'start_plant records every topic into OUT/bag'),
     ('report', 'true', 'start_plant writes the figures into OUT/report'),
     ('out', '', 'output directory of start_plant (default ./runs/<scenario>_<UTC time>)'),
+    ('rt_priority', '0', 'SCHED_FIFO priority 1..99 of every node loop thread, memory locked '
+                         '(realtime.priority; realtime mode); 0: off'),
+    ('composed', 'false', 'true or all: the six nodes in one container process; '
+                          'plant-apart: all but the plant in one; false: one process each'),
 )
 
 
@@ -83,10 +88,38 @@ def scenario_files(scenario: str, overrides: str = '',
 
 
 def node_arguments(files: Sequence[str | Path], realtime: bool,
-                   recorded: bool = False) -> list[tuple[str, list[str]]]:
+                   recorded: bool = False, rt_priority: int = 0,
+                   composed: str | None = None) -> list[tuple[str, list[str]]]:
     """[(executable, arguments)] of the graph, in start order: what bringup.py runs
-    (``recorded``: a recorder runs, the lockstep plant waits for it)."""
-    return [(name, ros_arguments(files, realtime, name, recorded)) for name in NODE_NAMES]
+    (``recorded``: a recorder runs, the lockstep plant waits for it; ``composed``: a key
+    of graph.COMPOSITIONS, the nodes sharing a `container`)."""
+    groups = COMPOSITIONS[composed] if composed else tuple((n,) for n in NODE_NAMES)
+    return [(group[0], ros_arguments(files, realtime, group[0], recorded, rt_priority))
+            if len(group) == 1 else
+            (CONTAINER, container_arguments(group, files, realtime, recorded, rt_priority))
+            for group in groups]
+
+
+def composition(text: str) -> str | None:
+    """The composed:= argument: false -> None, true -> 'all', or a COMPOSITIONS key."""
+    t = str(text).strip().lower()
+    if t in ('false', '0', 'no', 'off', ''):
+        return None
+    if t in ('true', '1', 'yes', 'on'):
+        return 'all'
+    if t in COMPOSITIONS:
+        return t
+    raise ValueError(f'composed:={text!r}: true, false or one of {", ".join(COMPOSITIONS)}')
+
+
+def rt_priority(text: str) -> int:
+    try:
+        value = int(str(text).strip())
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise ValueError(f'rt_priority:={text!r}: an integer 0 (off) to 99')
+    return value
 
 
 def orchestrator_arguments(files: Sequence[str | Path], realtime: bool, record: bool = True,
@@ -132,7 +165,9 @@ def launch_setup(context, *args, **kwargs) -> list:
     # `arguments` carries the whole --ros-args list, so each command line is exactly the
     # one bringup.py runs (no name/parameters/remappings here: launch_ros adds nothing).
     actions += [Node(package=PACKAGE, executable=name, arguments=list(argv), output='screen')
-                for name, argv in node_arguments(files, realtime, start and record)]
+                for name, argv in node_arguments(
+                    files, realtime, start and record, rt_priority(cfg.get('rt_priority', '0')),
+                    composition(cfg.get('composed', 'false')))]
     if start:
         orchestrator = Node(package=PACKAGE, executable=ORCHESTRATOR, output='screen',
                             arguments=orchestrator_arguments(

@@ -108,7 +108,8 @@ class GraphRun:
         """VmRSS of every node process (/proc/<pid>/status), once a second: the last
         sample, near the end of the run, is summary.json's resident_mb."""
         now = time.monotonic()
-        if now - getattr(self, '_rss_at', 0.0) < every_s:
+        elapsed = now - getattr(self, '_rss_at', 0.0)
+        if elapsed < every_s:
             return
         self._rss_at = now
         for name, p in self.procs.items():
@@ -121,7 +122,25 @@ class GraphRun:
                 continue                   # exited: keep its last sample
             self.resident_kib[name] = kib
             # user + system CPU time (clock ticks): where the graph's time goes
-            self.cpu_s[name] = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+            cpu = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+            if self.rt_priority and self.realtime and name in self.cpu_s:
+                self._spin_check(name, p.pid, (cpu - self.cpu_s[name]) / elapsed)
+            self.cpu_s[name] = cpu
+
+    def _spin_check(self, name: str, pid: int, busy: float) -> None:
+        """The backstop of ros/realtime.py SpinGuard, from outside (the kernel's RT
+        throttling leaves this process 50 ms a second): a node process on SCHED_FIFO busy
+        above 95 % of a CPU for 3 s in a row is put back on normal scheduling."""
+        over = self.__dict__.setdefault('_over', {})
+        over[name] = over.get(name, 0) + 1 if busy > 0.95 else 0
+        if over[name] == 3:
+            for tid in os.listdir(f'/proc/{pid}/task'):
+                try:
+                    os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+            print(f'warning: {name} used {busy:.0%} of a CPU for 3 s on SCHED_FIFO: put '
+                  'back on normal scheduling (it would starve the machine)', file=sys.stderr)
 
     def _dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}

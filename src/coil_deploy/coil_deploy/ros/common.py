@@ -296,6 +296,8 @@ def apply_realtime(node: Node) -> None:
     setup = configure_thread(priority, () if cpu < 0 else (cpu,), lock=lock)
     if setup.fifo:          # the middleware's threads too: they deliver every message
         setup.refused += configure_process(priority)
+        from coil_deploy.ros.realtime import guard_process
+        guard_process(node.get_logger().warning)
     warning = warning_once(setup)
     if warning:
         node.get_logger().warning(warning)

@@ -79,7 +79,15 @@ class Monitor(Node):
         return self._call(self.stop_client, timeout)
 
     def start_plant(self, timeout: float = 10.0) -> bool:
-        return self._call(self.start_client, timeout)
+        """/plant/start, retried when unanswered (as the lifecycle calls): a second request
+        that finds the plant started means the first one was taken."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            answer = self._wait(self.start_client.call_async(Trigger.Request()),
+                                self.ATTEMPT_S)
+            if answer is not None:
+                return answer.success or answer.message == 'already started'
+        return False
 
     # the state a transition leads to (lifecycle_msgs/State labels)
     _GOAL = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',

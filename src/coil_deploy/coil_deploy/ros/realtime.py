@@ -154,6 +154,78 @@ def configure_process(priority: int) -> list[str]:
     return refused
 
 
+def normal_process() -> None:
+    """Every thread of this process back on normal scheduling."""
+    for tid in (int(t) for t in os.listdir('/proc/self/task')):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+
+
+def process_cpu_s() -> float:
+    """User + system CPU time of this process so far (/proc/self/stat)."""
+    with open('/proc/self/stat', encoding='ascii') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class SpinGuard:
+    """A safety valve for SCHED_FIFO processes: a thread that never sleeps on SCHED_FIFO
+    starves every normal process on its CPU (on a shared 2-core machine: everyone's).
+    Once a second, at the highest priority, it reads this process's CPU time; after
+    ``periods`` seconds in a row above ``limit`` of one CPU it puts every thread back on
+    normal scheduling and says so (``warn``). Measured here: a composed realtime run
+    whose container and plant both span at 100 % on SCHED_FIFO for 5 minutes."""
+
+    def __init__(self, warn: Callable[[str], None], limit: float = 0.95,
+                 periods: int = 3, period_s: float = 1.0,
+                 cpu_s: Callable[[], float] = process_cpu_s,
+                 clock: Callable[[], float] = time.monotonic,
+                 demote: Callable[[], None] = normal_process) -> None:
+        self.warn, self.limit, self.periods, self.period_s = warn, limit, periods, period_s
+        self.cpu_s, self.clock, self.demote = cpu_s, clock, demote
+        self.stop = threading.Event()
+        self.tripped = False
+        self._last = (clock(), cpu_s())
+        self._over = 0
+
+    def check(self) -> bool:
+        """One look; True when it demoted the process."""
+        now, cpu = self.clock(), self.cpu_s()
+        t0, c0 = self._last
+        self._last = (now, cpu)
+        busy = (cpu - c0) / max(1e-9, now - t0)
+        self._over = self._over + 1 if busy > self.limit else 0
+        if self._over >= self.periods and not self.tripped:
+            self.tripped = True
+            self.demote()
+            self.warn(f'realtime.priority withdrawn: this process used {busy:.0%} of a CPU '
+                      f'for {self.periods} s on SCHED_FIFO (a thread that does not sleep '
+                      'would starve the machine): normal scheduling from now on')
+        return self.tripped
+
+    def start(self) -> None:
+        def run():
+            try:                        # above every loop, so that it runs when they spin
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+            except OSError:
+                pass
+            while not self.stop.wait(self.period_s) and not self.check():
+                pass
+        threading.Thread(target=run, daemon=True, name='rt_spin_guard').start()
+
+
+_guard: list = []
+
+
+def guard_process(warn: Callable[[str], None]) -> None:
+    """Start this process's SpinGuard once."""
+    if not _guard:
+        _guard.append(SpinGuard(warn))
+        _guard[0].start()
+
+
 def thread_policy(native_id: int) -> int:
     """The scheduling policy of a thread (os.SCHED_FIFO, os.SCHED_OTHER, ...)."""
     return os.sched_getscheduler(native_id)

@@ -94,17 +94,29 @@ class WriterGuard:
         """Read the publishers of ``topic`` from the graph into WriterIdentity."""
         now = time.monotonic() if now is None else now
         endpoints, nameless = [], False
+        inp = self.ids.inputs[topic]
         for info in self.node.get_publishers_info_by_topic(topic):
             gid = bytes(info.endpoint_gid)
             who = (info.node_name, info.node_namespace)
             if who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]:
                 first = self.nameless.setdefault(gid, now)
                 waited = now - max(first, self.activation_asked or now)
+                # a writer expected but not seen at activation (this participant discovered
+                # it late: measured 60 ms after activation, named 95 ms after appearing)
+                # may be it: its name is awaited as long as at activation
+                limit = ACTIVATION_WAIT_S if inp.missing else UNKNOWN_NAME_S
                 if (not self.ids.active and not self._judge_nameless) \
-                        or waited < UNKNOWN_NAME_S:
+                        or waited < limit:
                     nameless = True                  # judged once its name is known
                     continue
                 who = ('', '')
+            if self.ids.active and who[0] in inp.missing and who[1].rstrip('/') == '':
+                # the expected node's writer, discovered after activation: pinned as it
+                # would have been then (names are what the graph says, as at activation)
+                inp.pinned.add(gid_key(gid))
+                inp.missing = tuple(m for m in inp.missing if m != who[0])
+                self.node.get_logger().info(f'writer identity: {topic} <- {who[0]} pinned '
+                                            '(discovered after activation)')
             endpoints.append((who[0], who[1], gid))
             if who[0] and self.unnamed:
                 self._named(topic, gid, who)

@@ -100,7 +100,9 @@ def graph_matrix(scenario: Path) -> tuple[dict, list[dict]]:
     rows, by = [], {}
     for label, extra in GRAPH_CONFIGS:
         lock = graph_run(scenario, realtime=False, extra=extra)
-        row = {'config': label, 'lockstep_factor': _r(lock.get('real_time_factor'), 3),
+        # machine load at the start of each run: the graph shares 2 cores with everyone
+        row = {'config': label, 'load_average': round(os.getloadavg()[0], 1),
+               'lockstep_factor': _r(lock.get('real_time_factor'), 3),
                'lockstep_outcome': lock['outcome'],
                'lockstep_resident_mb': (lock.get('resident_mb') or {}).get('total')}
         for prio in (0, RT_PRIORITY):
@@ -113,6 +115,7 @@ def graph_matrix(scenario: Path) -> tuple[dict, list[dict]]:
                         'deadline_misses': lat.get('deadline_misses'),
                         'outcome': rt['outcome'], 'force_error': _r(force_error(rt), 5),
                         'resident_mb': (rt.get('resident_mb') or {}).get('total'),
+                        'break': ((rt.get('break') or {}).get('reason') or '')[:80] or None,
                         'failure': rt.get('failure')}
         rows.append(row)
         by[label] = row
@@ -144,24 +147,33 @@ def table_markdown(rows: list[dict], when: str) -> str:
     """The README's benchmark table (docs/bench_README_section.md)."""
     def cell(d, k, fmt):
         return '-' if d.get(k) is None else format(d[k], fmt)
+
+    def outcome(d):
+        if d['outcome'] == 'completed':
+            return f"completed, {cell(d, 'force_error', '.2%')}"
+        return f"{d['outcome']}" + (f" ({d['break'].split(':')[0]})" if d.get('break') else '')
     lines = [f'Graph benchmark, R4-A (25 s), `make bench` of {when} on this 2-core machine '
              f'(RT: `--rt-priority {RT_PRIORITY}`, SCHED_FIFO; realtime latency: torque '
              'command arrival at the plant minus its FBG sample stamp; late: plant loop '
              'passes more than one 1 ms period late; memory: summed VmRSS of the node '
              'processes near the end).', '',
              '| processes | lockstep x real time | realtime p50 / p99 ms | late fraction | '
-             'deadline misses | outcome, F_e(T) error | resident MB (lockstep / realtime) |',
-             '|---|---|---|---|---|---|---|']
+             'deadline misses | realtime outcome, F_e(T) vs F* | resident MB (lockstep / '
+             'realtime) |', '|---|---|---|---|---|---|---|']
     for row in rows:
         for key, tag in (('normal', 'normal priority'), ('rt', 'RT')):
             d = row[key]
             lines.append(
                 f"| {row['config']}, {tag} | "
-                f"{cell(row, 'lockstep_factor', '.2f') if key == 'normal' else 'as left (lockstep: RT not applied)'} | "
+                f"{cell(row, 'lockstep_factor', '.2f') if key == 'normal' else '(not applied)'} | "
                 f"{cell(d, 'p50_ms', '.2f')} / {cell(d, 'p99_ms', '.2f')} | "
                 f"{cell(d, 'late_tick_fraction', '.4f')} | {cell(d, 'deadline_misses', '.0f')} | "
-                f"{d['outcome']}, {cell(d, 'force_error', '.2%')} | "
+                f"{outcome(d)} | "
                 f"{cell(row, 'lockstep_resident_mb', '.0f')} / {cell(d, 'resident_mb', '.0f')} |")
+    loads = ', '.join(f"{r['config']}: {r['load_average']}" for r in rows
+                      if r.get('load_average') is not None)
+    if loads:
+        lines += ['', f'Load average (1 min) when each configuration started: {loads}.']
     return '\n'.join(lines) + '\n'
 
 

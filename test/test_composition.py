@@ -81,3 +81,19 @@ def test_composed_lockstep_records_the_same_bag(separate_and_composed):
     # one process instead of six: less resident memory in all
     rss = json.loads((tmp / 'separate' / 'summary.json').read_text())['resident_mb']
     assert summary['resident_mb']['total'] < rss['total']
+
+
+def test_launch_file_composes_the_same_way():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        'bringup_launch', ROOT / 'src' / 'coil_deploy' / 'launch' / 'bringup.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.composition('true') == 'all' and module.composition('false') is None
+    with pytest.raises(ValueError, match='composed'):
+        module.composition('sometimes')
+    for key in COMPOSITIONS:
+        got = module.node_arguments([R3A], False, True, 0, key)
+        want = [(launch.executable.split('_')[0] if launch.nodes else launch.executable,
+                 list(launch.argv[1:])) for launch in launches([R3A], False, True, 0, key)]
+        assert [(e, a[-len(w):]) for (e, a), (_, w) in zip(got, want)] == want, key

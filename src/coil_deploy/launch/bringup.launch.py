@@ -33,8 +33,8 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from coil_deploy.contract.graph import (COMPOSITIONS, CONTAINER, NODE_NAMES, PACKAGE,
-                                        container_arguments, ros_arguments)
+from coil_deploy.contract.graph import NODE_NAMES, PACKAGE, ros_arguments
+from coil_deploy.contract.graph import COMPOSITIONS, CONTAINER, container_arguments
 
 ORCHESTRATOR = 'start_plant'
 DEFAULT_SCENARIO = 'r4a_deployment'

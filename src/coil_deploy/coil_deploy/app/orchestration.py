@@ -314,7 +314,11 @@ class GraphRun:
                 time.sleep(0.02)
         finally:
             progress.done()
-        self._name_intruder()
+        # the run may end at once on a foreign writer (lockstep plant): up to 1 s more to
+        # name an intruder the break gave only by GID (the graph learns names late)
+        deadline = time.monotonic() + 1.0
+        while not self._name_intruder() and time.monotonic() < deadline:
+            time.sleep(0.02)
         res.wall_time = time.monotonic() - t_start
         if interrupted.is_set() and not self.monitor.finished.is_set():
             # end the procedure at the plant first (it reports its last tick), then drain
@@ -350,7 +354,7 @@ class GraphRun:
                     if who not in found.setdefault(topic.name, []):
                         found[topic.name].append(who)
 
-    def _name_intruder(self) -> None:
+    def _name_intruder(self) -> bool:
         """A foreign_publisher break that could only give the intruder's GID (the node
         that broke had not learnt its name yet: measured up to > 300 ms under load): name
         it from this process's graph, re-read every loop until it is (the summary's
@@ -359,12 +363,13 @@ class GraphRun:
         reason = str((brk or {}).get('reason', ''))
         m = re.search(r'an unknown writer \(GID ([0-9a-f]+)\)', reason)
         if m is None:
-            return
+            return True                     # nothing to name
         self._scan_writers(period=0.0)
         who = getattr(self, '_writer_names', {}).get(m.group(1))
         if who is not None:
             brk['reason'] = reason.replace(
                 m.group(0), f'node {who} (GID {m.group(1)}; named by the orchestrator)')
+        return who is not None
 
     def _intruders(self) -> dict:
         """The scan's intruders and the nodes' findings (a writer that came and went

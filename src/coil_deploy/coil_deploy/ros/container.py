@@ -9,9 +9,10 @@ name, parameters, topics and lifecycle services, exactly as ``ros2 run coil_depl
 <node>`` builds it, so the graph is the same; only the process is shared (one DDS
 participant, one executor: ros/common.py make_executor). The ``--ros-args`` apply to
 every node; ``--param NODE:NAME=VALUE`` (repeatable; no ':=', which rcl would take for a
-remap rule) to one node only (its node-local arguments, which win), as a component's own parameters in a load request do. Start-up,
-refusal of bad parameters (exit 2), signals, the published-message counts at stop (one
-line, per node inside) and exit codes are run_node's (ros/common.py run_nodes).
+remap rule) to one node only (its node-local arguments, which win), as a component's own
+parameters in a load request do. Start-up, refusal of bad parameters (exit 2), signals,
+the published-message counts at stop (one line, per node inside) and exit codes are
+run_node's (ros/common.py run_nodes).
 """
 
 from __future__ import annotations

@@ -66,6 +66,7 @@ class WriterGuard:
         self.suspect: set[str] = set()
         self.dropped = 0
         self._reported_dropped = 0
+        self._reported_present = 0
         self.findings: list = []
         self.unnamed: dict = {}     # (topic, GID key) -> a finding that named no node
         self.activation_asked: float | None = None
@@ -149,17 +150,16 @@ class WriterGuard:
         self.report(replace(finding, writer=named, text=text))
 
     def poll(self) -> None:
-        if DEBUG:
-            self.polls = getattr(self, 'polls', 0) + 1
-            if self.polls % 20 == 1:
-                self.node.get_logger().info(f'writers: poll {self.polls}')
         if self.activation_asked is not None and not self.ids.active:
             self.activate()
             return
         for topic in self.expected:
             self.refresh(topic)
-        if self.ids.active and self.dropped != self._reported_dropped:
-            self._reported_dropped = self.dropped
+        present = len(self.ids.foreign_present())
+        if self.ids.active and (self.dropped != self._reported_dropped
+                                or present != self._reported_present):
+            # (also when a foreign writer left: the supervisor's /safety/reset waits for it)
+            self._reported_dropped, self._reported_present = self.dropped, present
             self.report(None)
 
     def matched(self, topic: str, event) -> None:
@@ -207,6 +207,13 @@ class WriterGuard:
         elif topic in self.suspect:
             inp.dropped += 1
             ok = False
+        elif not inp.present and inp.missing:
+            # no writer in this node's graph yet, the expected one missing since activation:
+            # the sample comes from a writer DDS matched before the graph showed it
+            # (measured: the plant's FBG writer 560 ms late in a joint controller's graph;
+            # dropping them stalled lockstep / broke realtime control). Judged once shown
+            ok = True
+            inp.accepted += 1
         else:
             ok = self.ids.sample(topic, None, time.monotonic()).accepted
         if not ok:

@@ -485,9 +485,9 @@ class PlantSimulator(ManagedNode):
         values = [('finished', 'true'), ('outcome', outcome), ('tick', str(k))]
         if self.deadman_reason:
             values.append(('reason', self.deadman_reason))
-        if self.realtime and self.latencies:
+        if self.realtime and self.latencies[getattr(self, '_lat_from', 0):]:
             import numpy as np
-            a = np.asarray(self.latencies)
+            a = np.asarray(self.latencies[getattr(self, '_lat_from', 0):])
             values += [('latency_p50_ms', f'{np.percentile(a, 50):.4f}'),
                        ('latency_p99_ms', f'{np.percentile(a, 99):.4f}'),
                        ('latency_max_ms', f'{a.max():.4f}'), ('commands', str(a.size)),
@@ -501,7 +501,8 @@ class PlantSimulator(ManagedNode):
                 print('profile worst loop passes (pass, lateness ms): ' + ', '.join(
                     f'{i}: {lag[i]:.1f}' for i in sorted(worst)), flush=True)
                 print('profile first latencies (ms): ' + ', '.join(
-                    f'{x:.1f}' for x in self.latencies[:40]), flush=True)
+                    f'{x:.1f}' for x in self.latencies[getattr(self, '_lat_from', 0):][:40]),
+                    flush=True)
             values += [('deadline_misses', str(self._rt_loop.deadline_misses)),
                        ('wakeup_lateness_max_ms', f'{lag.max():.4f}'),
                        ('warmup_ms', f'{getattr(self, "warmup_ms", 0.0):.1f}'),
@@ -567,10 +568,18 @@ class PlantSimulator(ManagedNode):
                 time.sleep(left)
         with self._rt_lock:             # the stamps' origin and the grid's, together
             self.warmup_ms = 1e3 * (time.monotonic() - t_warm)
-            self.latencies.clear()      # the procedure's commands only
+            self._lat_from = len(self.latencies)    # the procedure's commands only
             self._wall_ns0 = self.get_clock().now().nanoseconds
             t0_ns = time.monotonic_ns()
-        self._rt_loop.run(t0_ns=t0_ns)
+        try:
+            self._rt_loop.run(t0_ns=t0_ns)
+        except Exception:               # the run must end, not hang without physics
+            import traceback
+            self.get_logger().error('realtime loop failed: ' + traceback.format_exc())
+            with self._rt_lock:
+                if not self.finished:
+                    self.plant.stop()
+                    self._finish(outcome='failed')
 
     def stop_loops(self) -> None:
         """Before the node is destroyed (run_node): end the loop thread."""

@@ -76,6 +76,7 @@ class SafetySupervisorNode(ControlNode):
         # the watched nodes' process bonds (ros/bond.py), by watched topic
         self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
+        self.remote_foreign: dict[str, bool] = {}   # node -> it sees a foreign writer now
 
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
@@ -371,7 +372,7 @@ class SafetySupervisorNode(ControlNode):
     def _on_diagnostics(self, data: bytes) -> None:
         """A '<node>/writers' status with code foreign_publisher (ros/writers.py report)
         from another node: break now with its text, saying who saw it."""
-        if b'/writers' not in data or FOREIGN_PUBLISHER.encode() not in data:
+        if b'/writers' not in data:
             return                          # (cheap: most diagnostics are not findings)
         from coil_deploy.contract import cdr
         try:
@@ -380,8 +381,12 @@ class SafetySupervisorNode(ControlNode):
             return
         for _, name, message, _, kv in statuses:
             node = name[:-len('/writers')]
-            if not name.endswith('/writers') or node == self.node_name \
-                    or kv.get('code') != FOREIGN_PUBLISHER:
+            if not name.endswith('/writers') or node == self.node_name:
+                continue
+            # what that node sees now (for /safety/reset: refused while any node sees one)
+            self.remote_foreign[node] = kv.get('writers_foreign_present', '0') != '0' \
+                or kv.get('code') == FOREIGN_PUBLISHER
+            if kv.get('code') != FOREIGN_PUBLISHER:
                 continue
             state = self.core.state
             if state.broken:
@@ -448,6 +453,13 @@ class SafetySupervisorNode(ControlNode):
 
     def _on_reset(self, request, response):
         foreign = self.writer_guard.foreign_present(safety_only=False)
+        seen_by = sorted(n for n, present in self.remote_foreign.items() if present)
+        if seen_by and not foreign:
+            response.success = False
+            response.message = ('break kept: foreign_publisher: a writer the wiring does not '
+                                f'allow is still present (seen by {", ".join(seen_by)}): '
+                                f'{self.core.state.reason}')
+            return response
         if foreign:
             response.success = False
             response.message = ('break kept: foreign_publisher: a writer the wiring does not '

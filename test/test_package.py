@@ -340,7 +340,8 @@ def test_a_bad_parameter_refuses_to_start(workspace, tmp_path):
 # key at all, so it is not declared and is installed with pip (docker/Dockerfile)).
 ROS_PACKAGES = ('rclpy', 'std_msgs', 'std_srvs', 'sensor_msgs', 'geometry_msgs',
                 'diagnostic_msgs', 'visualization_msgs', 'rosgraph_msgs', 'builtin_interfaces',
-                'rcl_interfaces', 'ament_index_python', 'launch', 'launch_ros')
+                'rcl_interfaces', 'lifecycle_msgs', 'ament_index_python', 'launch',
+                'launch_ros')
 MODULE_KEYS: dict[str, str | None] = {
     **{m: m for m in ROS_PACKAGES},
     'numpy': 'python3-numpy',
@@ -353,8 +354,10 @@ MODULE_KEYS: dict[str, str | None] = {
     'rosbags': None,
     # robustness studies (app/study.py, not part of the node graph): PyPI only
     **{m: None for m in ('dask', 'distributed', 'pandas', 'pyarrow', 'SALib')},
+    # the bag repair tool (python -m coil_deploy.bag repair): PyPI only
+    'mcap': None,
 }
-STUDY_ONLY = {'dask', 'distributed', 'pandas', 'pyarrow', 'SALib'}
+STUDY_ONLY = {'dask', 'distributed', 'pandas', 'pyarrow', 'SALib', 'mcap'}
 PIP_ONLY = {m for m, k in MODULE_KEYS.items() if k is None or k.endswith('-pip')}
 # rosdep key -> the Ubuntu 24.04 apt package it installs (docker/Dockerfile must have them)
 APT_OF_KEY = {k: k for k in ('python3-numpy', 'python3-scipy', 'python3-shapely',

@@ -260,8 +260,10 @@ def test_node_alone_against_replayed_bag(node, tmp_path):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     collector = Collector(OUTPUTS[node], domain)
     log = open(tmp_path / f'{node}.log', 'w')
+    # the replayer publishes the node's inputs: trusted as their writer (writers.also_trust)
     proc = subprocess.Popen(executable_command(node) + ros_arguments(GOLDENS[rec.name], False,
-                                                                     node),
+                                                                     node)
+                            + ['-p', 'writers.also_trust:=bag_replay'],
                             env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         # A managed node started alone waits unconfigured, with no endpoints; driven

@@ -17,6 +17,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <!-- launch/bringup.launch.py -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
@@ -30,7 +31,9 @@
   <exec_depend>python3-trimesh-pip</exec_depend>
   <!-- The robustness studies (python -m coil_deploy.study: dask, distributed, pandas,
        pyarrow, SALib, pinned in requirements.txt) are no dependency of the node graph:
-       they run from the project's .venv or on a Dask cluster, not from this package. -->
+       they run from the project's .venv or on a Dask cluster, not from this package.
+       Likewise mcap (pinned), used only by the bag repair tool, python -m coil_deploy.bag
+       repair. -->
   <!-- rosbags (bag I/O, pinned in requirements.txt) has no rosdep key at all (neither
        apt nor pip in rosdistro's rosdep/python.yaml): install it with
        `pip install rosbags==<pin>` (docker/Dockerfile does); a key here would make

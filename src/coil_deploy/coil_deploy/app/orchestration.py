@@ -228,12 +228,20 @@ class GraphRun:
     def _connected(self) -> bool:
         return not self.missing()
 
+    managed_up = False          # configured and activated (start_plant does it first)
+
     def transition_all(self, transition: str, timeout: float) -> str | None:
         """Drive every node of the graph through ``transition``, in NODE_NAMES order (the
         plant last: every subscriber of its /clock and sensors is active before it);
         None on success, else which node refused and why."""
+        t0 = time.monotonic()
+        missing = self.monitor.lifecycle_missing(NODE_NAMES, timeout)
+        if missing:
+            return (f'no lifecycle service (~/change_state) of {", ".join(missing)} after '
+                    f'{timeout:.0f} s')
         for name in NODE_NAMES:
-            problem = self.monitor.lifecycle(name, transition, timeout)
+            problem = self.monitor.lifecycle(name, transition,
+                                             max(5.0, timeout - (time.monotonic() - t0)))
             if problem:
                 return problem
         return None
@@ -248,7 +256,8 @@ class GraphRun:
         t0 = time.monotonic()
         # Managed start-up (ros/managed.py): configure every node, wait until every
         # endpoint of the wiring is matched, then activate them, plant last
-        problem = self.transition_all('configure', CONNECT_TIMEOUT_S)
+        problem = None if self.managed_up else self.transition_all('configure',
+                                                                   CONNECT_TIMEOUT_S)
         if problem:
             dead = self._dead()
             if dead:
@@ -266,10 +275,12 @@ class GraphRun:
                 return res
             time.sleep(0.05)
         time.sleep(SETTLE_S)               # let every reader/writer pair match
-        problem = self.transition_all('activate', CONNECT_TIMEOUT_S)
+        problem = None if self.managed_up else self.transition_all('activate',
+                                                                   CONNECT_TIMEOUT_S)
         if problem:
             res.failed, res.message = True, f'lifecycle: {problem}'
             return res
+        self.managed_up = True
         if not self.monitor.start_plant():
             res.failed, res.message = True, 'the plant refused to start'
             return res

@@ -73,6 +73,7 @@ class AttachedGraphRun(GraphRun):
                 problem = self.transition_all('activate', timeout)
                 if problem:
                     return [problem]
+                self.managed_up = True
                 self._watching = True
                 return []
             now = time.monotonic()

@@ -8,7 +8,10 @@ then `activate`). Nothing is published before activation.
 
 from __future__ import annotations
 
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+
+RCLError = _rclpy.RCLError
 
 from coil_deploy.core.errors import ScenarioError
 
@@ -27,6 +30,19 @@ class ManagedNode(LifecycleNode):
 
     def activated(self) -> None:
         """What the node does once active (e.g. compute what needs no input yet)."""
+
+    def _LifecycleNodeMixin__change_state(self, transition_id: int) -> TransitionCallbackReturn:
+        """rclpy 7.1.6 raises from the ~/change_state service callback on a transition that
+        the current state does not have (a repeated `ros2 lifecycle set /NODE configure`, or
+        a retried request arriving late), which ends the node's spin with a FATAL error;
+        here it is refused with a warning instead, and the node stays where it was."""
+        try:
+            return LifecycleNode._LifecycleNodeMixin__change_state(self, transition_id)
+        except RCLError as exc:
+            label = self._state_machine.current_state[1]
+            self.get_logger().warning(f'lifecycle transition {transition_id} refused in state '
+                                      f'{label}: {exc}')
+            return FAILURE
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.configured:

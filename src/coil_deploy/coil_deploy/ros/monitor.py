@@ -124,6 +124,18 @@ class Monitor(Node):
             time.sleep(0.05)                      # still transitioning, or not answered
         return f'{node}: {transition} did not answer within {timeout:.0f} s'
 
+    def lifecycle_missing(self, nodes, timeout: float) -> list[str]:
+        """Wait up to ``timeout`` until every node serves ~/change_state; the ones that do
+        not (not started, or not yet discovered)."""
+        from lifecycle_msgs.srv import ChangeState
+        clients = {n: self._client(ChangeState, f'/{n}/change_state') for n in nodes}
+        t0 = time.monotonic()
+        while True:
+            missing = [n for n, c in clients.items() if not c.service_is_ready()]
+            if not missing or time.monotonic() - t0 > timeout:
+                return missing
+            time.sleep(0.02)
+
     def _client(self, srv_type, name: str):
         client = self._lifecycle_clients.get(name)
         if client is None:

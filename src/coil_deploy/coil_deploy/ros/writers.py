@@ -80,7 +80,11 @@ class WriterGuard:
     def add(self, topic: str) -> None:
         if self._ids is not None and self._ids.active:
             raise RuntimeError(f'{self.name}: subscription to {topic} after activation')
-        self.expected[topic] = publishers_of(topic)
+        # writers.also_trust: nodes that may also publish every input of this node (a bag
+        # replayer feeding a node run alone: launch_scripts/replay.py is 'bag_replay')
+        extra = tuple(n.strip() for n in str(getattr(self.node, 'values', {}).get(
+            'writers.also_trust', '') or '').split(',') if n.strip())
+        self.expected[topic] = tuple(publishers_of(topic)) + extra
         self._ids = None                             # rebuilt with the new input
 
     @property

@@ -173,6 +173,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('supervisor.bend_tolerance', 0.05, 'measured bends may leave [0, q_max] by '
               'this much before a break', 'rad', low=0.0, high=1.0,
               nodes=('safety_supervisor',)),
+    ParamSpec('writers.also_trust', '', 'comma-separated node names that may also publish '
+              "every input of this node, besides the wiring's writers (a bag replayer "
+              "feeding a node run alone: launch_scripts/replay.py publishes as bag_replay); "
+              'empty: the wiring only', kind='string'),
     ParamSpec('lockstep.stall_recovery', 0.25, 'lockstep: a node (or the plant) that has '
               'waited this long (wall time) for an input repeats its newest outputs, in case '
               'a reader missed them; must be at most half of supervisor.heartbeat_timeout, so '

@@ -135,7 +135,9 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     if refused is not None:             # (the run may have ended before the call)
         assert not refused.success and 'foreign_publisher' in refused.message, \
             refused.message
-        assert 'base_impostor' in refused.message, refused.message
+        # named once its node name has reached the supervisor's graph, else by its GID
+        assert 'base_impostor' in refused.message or 'GID' in refused.message, \
+            refused.message
 
 
 def test_foreign_break_false_is_ignored_and_breaks(tmp_path):

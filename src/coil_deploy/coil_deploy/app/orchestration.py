@@ -331,6 +331,8 @@ class GraphRun:
         while not self._name_intruder() and time.monotonic() < deadline:
             time.sleep(0.02)
         res.wall_time = time.monotonic() - t_start
+        for n, c in self._dead().items():       # one that died as the run ended (its loss
+            self.lost.setdefault(n, c)          # ended it: the dead-man switch, say)
         if interrupted.is_set() and not self.monitor.finished.is_set():
             # end the procedure at the plant first (it reports its last tick), then drain
             # the recorder up to it, then stop the nodes: nothing in flight is lost

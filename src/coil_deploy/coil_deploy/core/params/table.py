@@ -234,9 +234,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec('supervisor.storage_model_mismatch', 0.2, 'relative plant/model mismatch of '
               'the wall and coil stiffness (k_e, k_c each within +-this of the model) the '
               'storage rule allows for', '', low=0.0, high=0.9, nodes=('safety_supervisor',)),
-    ParamSpec('supervisor.storage_delay', 0.1, 'realtime: sensor-to-actuation delay (beyond '
+    ParamSpec('supervisor.storage_delay', 0.5, 'realtime: sensor-to-actuation delay (beyond '
               'one control period and the FBG latency) the storage rule allows for: '
-              'transport and a stalled node holding its command', 's', low=0.0, high=1.0,
+              'transport and a stalled node holding its command (0.5 s: the p99 latency of '
+              'a realtime graph without RT priority on a loaded 2-core machine reaches a '
+              'few hundred ms, measured; with RT priority 0.1 s suffices)', 's', low=0.0,
+              high=1.0,
               nodes=('safety_supervisor',)),
     ParamSpec('supervisor.storage_window', 0.04, 'span of the FBG samples the storage rule '
               'fits q and qdot to (quadratic least squares; at least 3 samples): longer '

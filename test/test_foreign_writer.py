@@ -21,7 +21,7 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, deploying, log_measurement  # noqa: F401
 from graph_helpers import override
-from trust_helpers import FBG, Bystander, Injector, Republisher
+from trust_helpers import FBG, Bystander, Injector, Republisher, wait_started
 
 pytestmark = pytest.mark.timeout(300)
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
@@ -33,17 +33,6 @@ PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n
 def files(tmp_path, duration: float):
     return deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
                                                               PATIENT)]
-
-
-def _wait_started(g: Graph, realtime: bool, t: float = 1.0) -> None:
-    if realtime:
-        p = g.probe
-        ok = p.wait(lambda: len(p.fbg_arrivals) > 1 and p.fbg_arrivals[-1][1]
-                    - p.fbg_arrivals[0][1] >= t or g.proc.poll() is not None, 120.0)
-        if not ok or g.proc.poll() is not None:
-            g.fail(f'the realtime graph did not run {t} s')
-    else:
-        g.wait_clock(t)
 
 
 def _readers(g: Graph, topic: str) -> int:
@@ -77,7 +66,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     realtime = mode == 'realtime'
     g = Graph(tmp_path, files(tmp_path, 3.0),
               *(['--realtime'] if realtime else []))
-    _wait_started(g, realtime)
+    wait_started(g, realtime)
     rep = Republisher(g.domain)
     try:
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
@@ -115,7 +104,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
                       '/**:\n  ros__parameters:\n    sim:\n      post_break_duration: 3.0\n')
     g = Graph(tmp_path, files(tmp_path, 3.0) + [longer],
               *(['--realtime'] if realtime else []))
-    _wait_started(g, realtime)
+    wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)
     try:
         inj.wait_matched(_readers(g, topic), timeout=2.0)

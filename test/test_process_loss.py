@@ -24,7 +24,7 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, deploying, log_measurement  # noqa: F401
 from graph_helpers import ROOT, override
-from trust_helpers import COMMANDS, Watcher
+from trust_helpers import COMMANDS, Watcher, wait_started
 
 pytestmark = pytest.mark.timeout(300)
 # the fault under test is a process loss: a node stalled by this loaded machine must not
@@ -41,14 +41,7 @@ def files(tmp_path, duration: float = 30.0):
 
 def _wait_commanding(g: Graph, w: Watcher, realtime: bool, t: float = 1.0) -> None:
     """The procedure runs (t s of it) and the watcher receives every command topic."""
-    if realtime:
-        p = g.probe
-        ok = p.wait(lambda: len(p.fbg_arrivals) > 1 and p.fbg_arrivals[-1][1]
-                    - p.fbg_arrivals[0][1] >= t or g.proc.poll() is not None, 120.0)
-        if not ok or g.proc.poll() is not None:
-            g.fail(f'the realtime graph did not run {t} s')
-    else:
-        g.wait_clock(t)
+    wait_started(g, realtime, t)
     if not g.probe.wait(lambda: all(w.arrivals[c] for c in COMMANDS), 10.0):
         g.fail(f'the watcher received no commands: { {c: len(w.arrivals[c]) for c in COMMANDS} }')
 

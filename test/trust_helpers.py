@@ -159,3 +159,15 @@ class Watcher(OutsideNode):
         """The latest arrival on ``topics`` after ``t0``, or None."""
         late = [a for t in topics for a in self.arrivals[t] if a > t0]
         return max(late) if late else None
+
+
+def wait_started(g, realtime: bool, t: float = 1.0) -> None:
+    """The procedure has run t s: on the probe's FBG arrivals (realtime) or /clock."""
+    if realtime:
+        p = g.probe
+        ok = p.wait(lambda: len(p.fbg_arrivals) > 1 and p.fbg_arrivals[-1][1]
+                    - p.fbg_arrivals[0][1] >= t or g.proc.poll() is not None, 120.0)
+        if not ok or g.proc.poll() is not None:
+            g.fail(f'the realtime graph did not run {t} s')
+    else:
+        g.wait_clock(t)

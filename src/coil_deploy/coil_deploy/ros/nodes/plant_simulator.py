@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Header
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 from rclpy.clock import Clock as RosClock, ClockType
@@ -601,13 +601,9 @@ class PlantSimulator(ManagedNode):
 
     def _realtime_step(self, due: int) -> None:
         """Integrate to tick ``due``; commands held (ZOH). Holds _rt_lock."""
-        latest = self.torque.latest()
-        if latest is not None:
-            self.plant.command(tau=latest)
-        if self.wdot.latest() is not None:
-            self.plant.command(wdot=self.wdot.latest())
-        if self.injection.latest() is not None:
-            self.plant.command(injection=self.injection.latest())
+        # the newest commands (None: none yet, the plant holds what it has)
+        self.plant.command(tau=self.torque.latest(), wdot=self.wdot.latest(),
+                           injection=self.injection.latest())
         self._check_supervisor()
         st = self.status.latest()
         silent = (self.last_status_wall is not None

@@ -19,7 +19,10 @@ def _at(t_ref: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time: float,
-                     outcome: str, extra: dict) -> dict:
+                     outcome: str, extra: dict, seen_break: dict | None = None) -> dict:
+    """The summary of a recorded graph run. ``seen_break`` ({'time': s on the bag's clock,
+    'reason'}): the break as the orchestrator saw it live, used when the bag lacks it (a
+    realtime recorder reads best effort and can miss the verdict that carried it)."""
     from coil_deploy.bag.reader import read_bag
     run = read_bag(bag)
     cf = run.contact_force
@@ -40,6 +43,8 @@ def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time:
         for rec in run.diagnostics or []:
             if rec.name == 'plant_simulator' and rec.values.get('reason'):
                 brk = (rec.stamp - t0, rec.values['reason'])
+    if brk is None and seen_break is not None:
+        brk = (seen_break['time'] - t0, seen_break['reason'])
     completed = outcome == 'completed'
     result = summarise(
         scenario=values['scenario.name'], mode=mode, completed=completed,

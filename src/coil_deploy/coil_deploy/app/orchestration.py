@@ -181,6 +181,8 @@ class GraphRun:
         # recorder) dies: it watches this bond (ros/bond.py)
         self.bond = BondServer(BOND_ORCHESTRATOR)
         self.context = rclpy.Context()
+        from coil_deploy.ros.middleware import choose_transport
+        choose_transport()              # and the node processes inherit it (ros/middleware.py)
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)
         self.executor = EventsExecutor(context=self.context)
@@ -188,7 +190,7 @@ class GraphRun:
         if self.record:
             from coil_deploy.ros.nodes.recorder import Recorder
             self.recorder = Recorder(str(self.out / 'bag'), context=self.context,
-                                     use_sim_time=not self.realtime)
+                                     use_sim_time=not self.realtime, realtime=self.realtime)
             self.executor.add_node(self.recorder)
         # The recorder and monitor stay on normal scheduling with --rt-priority: recording
         # every topic keeps a CPU busy, and a SCHED_FIFO thread that never sleeps makes the
@@ -516,9 +518,9 @@ class GraphRun:
                 extra['messages_lost'] = None
                 extra['unreported_nodes'] = unreported
             extra['latency'] = self.monitor.latency_stats()
-            out = summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
-                                   extra)
             named = self.monitor.break_info()
+            out = summary_from_bag(self.out / 'bag', v, mode, res.wall_time, res.outcome,
+                                   extra, seen_break=named)
             if out.get('break') and named and 'an unknown writer (GID' in out['break'][
                     'reason'] and 'an unknown writer (GID' not in named['reason']:
                 out['break']['reason'] = named['reason']     # the intruder named later
@@ -562,6 +564,12 @@ def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: boo
     if summary and summary.get('real_time_factor'):
         line += f"; {summary['real_time_factor']:.2f}x real time ({summary['mode']})"
     print(line)
+    lost = (summary or {}).get('messages_lost') or {}
+    if lost and summary.get('mode') == 'realtime':
+        kept = sum((summary.get('recorded_messages') or {}).values())
+        print(f'warning: the bag holds {kept} of {kept + sum(lost.values())} messages: the '
+              'realtime recorder reads best effort and never holds the graph back; it fell '
+              'behind (README, "Recording in realtime")', file=sys.stderr)
     print(f'outputs in {out}/ (bag/, summary.json, report/, logs/)')
     if interrupted.is_set():
         return EXIT_FAILURE

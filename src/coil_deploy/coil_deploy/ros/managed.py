@@ -14,6 +14,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 RCLError = _rclpy.RCLError
 
 from coil_deploy.core.errors import ScenarioError
+from coil_deploy.ros.log_cache import warm_caller_lookup
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -58,6 +59,7 @@ class ManagedNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
         self.activated()
+        warm_caller_lookup()            # a first log line in a callback costs 0.5 s cold
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -99,6 +99,7 @@ class PlantSimulator(ManagedNode):
         self.steps = 0
         self._last_sent: list = []
         self.last_status_wall = None
+        self.verdicts = 0                   # /safety/status arrivals (realtime warm-up)
         import os
         self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
         self._t_tick = time.perf_counter()
@@ -192,6 +193,7 @@ class PlantSimulator(ManagedNode):
         ns, broken = status_broken(data)
         self.status.put(tick_of(ns, self.h_ns), broken)
         self.last_status_wall = time.monotonic()
+        self.verdicts += 1
         self._trace('status')
         self._on_input()
 
@@ -546,10 +548,12 @@ class PlantSimulator(ManagedNode):
             self.get_logger().info(f'loop thread: {self.rt_setup}')
         # Warm-up on the initial state (the physics does not run yet): tick 0's samples go
         # out at the sensor rate, stamped with the wall time, until the graph answers each
-        # within WARMUP_ANSWER_S (WARMUP_ANSWERS in a row), at most REALTIME_WARMUP_S.
-        # The first samples through each node cost tens of ms (first-call work, writer
-        # identity activation): on the running grid that held commands back 30-60 ms and
-        # broke R4-A on bend_limit within 0.1 s (measured)
+        # within WARMUP_ANSWER_S (WARMUP_ANSWERS in a row), at most REALTIME_WARMUP_S; an
+        # answer is a torque command and a supervisor verdict. The first samples through
+        # each node cost tens of ms (first-call work, writer identity activation): on the
+        # running grid that held commands back 30-60 ms and broke R4-A on bend_limit within
+        # 0.1 s; counting the joint controller's answers alone, the supervisor was still
+        # activating when the grid started and broke on sensor_stale (measured)
         period = self.sched.fbg.period * self.sched.h         # the FBG sample period
         t_warm = time.monotonic()
         answered = 0
@@ -557,10 +561,11 @@ class PlantSimulator(ManagedNode):
                 and not self._rt_loop.stop.is_set():
             with self._rt_lock:
                 self._wall_ns0 = self.get_clock().now().nanoseconds
-                seen = len(self.latencies)
+                seen, verdicts = len(self.latencies), self.verdicts
                 self._publish_tick()
             sent = time.monotonic()
-            while len(self.latencies) == seen and time.monotonic() - sent < period:
+            while (len(self.latencies) == seen or self.verdicts == verdicts) \
+                    and time.monotonic() - sent < period:
                 time.sleep(0.0002)
             answered = answered + 1 if time.monotonic() - sent < WARMUP_ANSWER_S else 0
             left = period - (time.monotonic() - sent)

@@ -3,7 +3,18 @@
 Subscriptions take the wire bytes (raw=True) and write them as they arrive, with the
 receive time on the ROS clock (sim time under use_sim_time) as log time. Runs inside
 launch_scripts/bringup.py, or alone: ``ros2 run coil_deploy recorder --ros-args -p
-bag:=DIR``. The bag is closed on shutdown, so an interrupted run leaves a readable bag.
+bag:=DIR [-p realtime:=true]``. The bag is closed on shutdown, so an interrupted run leaves
+a readable bag.
+
+Lockstep: reliable, keep-all readers (the bag loses nothing; the plant waits for the
+recorder, /recorder/progress). Realtime: best-effort readers on every stream but the latched
+safety state. A reliable keep-all reader that falls behind holds its writers back: once
+the writer's keep-last history (depth 1000, 2 s at 500 Hz) is full of samples the recorder
+has not acknowledged, each publish() blocks for Fast DDS's max_blocking_time (100 ms). A
+recorder 2-3 s behind on a loaded machine stalled the plant's FBG stream for 100 ms at
+t = 3.5-3.8 s and broke 3 of 6 realtime R4-A runs on sensor_stale (measured; none of 3
+without the recorder). The control loop must never wait for the bag: what the recorder
+could not keep up with is lost from the bag and counted (summary.json messages_lost).
 """
 
 from __future__ import annotations
@@ -14,14 +25,14 @@ from collections import deque
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 from coil_deploy.bag.writer import BagWriter
 from coil_deploy.ros.common import message_class, qos, run_node
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
-from coil_deploy.contract.topics import RECORDER_PROGRESS, TOPICS
+from coil_deploy.contract.topics import LATCHED, RECORDER_PROGRESS, TOPICS
 
 
 # Topics whose messages carry no stamp: only a repeat of the very last one is dropped.
@@ -31,13 +42,20 @@ UNSTAMPED = ('/safety/break',)
 
 class Recorder(Node):
     def __init__(self, bag_path: str | None = None, topics=TOPICS, context=None,
-                 use_sim_time: bool | None = None) -> None:
+                 use_sim_time: bool | None = None, realtime: bool | None = None) -> None:
         overrides = [] if use_sim_time is None else [Parameter('use_sim_time',
                                                                value=use_sim_time)]
         super().__init__('recorder', context=context, parameter_overrides=overrides)
         path = bag_path or self.declare_parameter(
             'bag', 'bag', ParameterDescriptor(description='output bag directory (new)',
                                               read_only=True)).value
+        if realtime is None:
+            realtime = self.declare_parameter(
+                'realtime', False, ParameterDescriptor(
+                    description='true: best-effort readers (never hold a realtime graph '
+                                'back); false: reliable keep-all (lockstep)',
+                    read_only=True)).value
+        self.realtime = bool(realtime)
         self.bag = BagWriter(path, topics)
         self.lock = threading.Lock()
         self.counts = {t.name: 0 for t in topics}
@@ -51,6 +69,10 @@ class Recorder(Node):
             # to disk, the GIL) must queue, not drop, what reliable writers delivered.
             profile = qos(topic.role)          # no lease requested: accepts any writer
             profile.history = HistoryPolicy.KEEP_ALL
+            if self.realtime and topic.role != LATCHED:
+                # never back-pressure a realtime writer (module docstring)
+                profile.reliability = ReliabilityPolicy.BEST_EFFORT
+                profile.durability = DurabilityPolicy.VOLATILE
             self.create_subscription(message_class(topic.type), topic.name,
                                      self._writer_for(topic.name), profile, raw=True)
 

@@ -1,0 +1,101 @@
+"""What the graph's processes choose of the middleware so that a realtime run is not held
+back by it (issue 13; measured causes in each module's docstring):
+
+* ros/middleware.py: UDPv4, not Fast DDS shared memory, in every graph process;
+* ros/nodes/recorder.py: realtime readers are best effort (a lagging recorder never
+  blocks a writer), the latched safety state reliable; lockstep readers reliable;
+* ros/log_cache.py: rclpy's caller lookup warmed, so a first log line in a callback
+  does not walk every module;
+* analysis/graph_summary.py: the break the orchestrator saw live stands in for one the
+  realtime bag missed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import sys
+
+import pytest
+from rclpy.qos import ReliabilityPolicy
+
+from coil_deploy.contract.topics import LATCHED, TOPICS
+from coil_deploy.ros.middleware import GRAPH_TRANSPORT, TRANSPORT_VARIABLE, choose_transport
+from conftest_report_helpers import synthetic_signals, write_bag
+from test_parameters_table import ros_context  # noqa: F401  (fixture)
+
+
+def test_graph_processes_use_udp_unless_the_user_chose():
+    env = {}
+    assert choose_transport(env) == GRAPH_TRANSPORT == 'UDPv4'
+    assert env == {TRANSPORT_VARIABLE: 'UDPv4'}
+    mine = {TRANSPORT_VARIABLE: 'SHM'}
+    assert choose_transport(mine) == 'SHM' and mine == {TRANSPORT_VARIABLE: 'SHM'}
+
+
+def test_a_node_process_chooses_the_transport_before_rclpy_init(monkeypatch):
+    """run_node (every node's main) sets it before the participant exists: rclpy.init
+    sees it."""
+    import rclpy
+    from coil_deploy.ros import common
+    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
+    seen = []
+
+    def init(*args, **kwargs):
+        import os
+        seen.append(os.environ.get(TRANSPORT_VARIABLE))
+        raise common.rclpy.impl.implementation_singleton.rclpy_implementation.RCLError(
+            'stop here')
+    monkeypatch.setattr(rclpy, 'init', init)
+    code = common.run_node('probe', lambda: None, ['probe'])
+    assert seen == ['UDPv4'] and code == 2
+    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
+
+
+@pytest.mark.parametrize('realtime', [False, True])
+def test_recorder_qos_by_time_mode(tmp_path, ros_context, realtime):  # noqa: F811
+    from coil_deploy.ros.nodes.recorder import Recorder
+    rec = Recorder(str(tmp_path / 'bag'), context=ros_context, realtime=realtime)
+    try:
+        got = {s.topic_name: s.qos_profile.reliability for s in rec.subscriptions}
+    finally:
+        rec.close()
+        rec.destroy_node()
+    assert set(got) == {t.name for t in TOPICS}
+    for t in TOPICS:
+        want = (ReliabilityPolicy.BEST_EFFORT if realtime and t.role != LATCHED
+                else ReliabilityPolicy.RELIABLE)
+        assert got[t.name] == want, (t.name, got[t.name])
+
+
+def test_warm_caller_lookup_maps_modules_imported_since(tmp_path, monkeypatch):
+    from coil_deploy.ros.log_cache import warm_caller_lookup
+    (tmp_path / 'freshly_imported_for_log_cache.py').write_text('X = 1\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module('freshly_imported_for_log_cache')
+    try:
+        path = inspect.getabsfile(module)
+        assert path not in inspect.modulesbyfile      # nothing has walked it yet
+        assert warm_caller_lookup() >= 0.0
+        assert inspect.modulesbyfile[path] == 'freshly_imported_for_log_cache'
+    finally:
+        sys.modules.pop('freshly_imported_for_log_cache', None)
+
+
+def _values():
+    from coil_deploy.core.params.table import load_scenario
+    from graph_helpers import CONFIG
+    return load_scenario([CONFIG / 'r4a_deployment.yaml']).values
+
+
+def test_summary_takes_the_live_break_when_the_bag_missed_it(tmp_path):
+    from coil_deploy.analysis.graph_summary import summary_from_bag
+    bag = tmp_path / 'bag'
+    write_bag(bag, synthetic_signals(duration=3.0))            # no break in the bag
+    v = _values()
+    seen = {'time': 2.5, 'reason': 'sensor_stale: no /fbg/joint_states sample for 0.1 s'}
+    without = summary_from_bag(bag, v, 'lockstep', 1.0, 'break', {})
+    assert without['break'] is None
+    got = summary_from_bag(bag, v, 'lockstep', 1.0, 'break', {}, seen_break=seen)
+    assert got['break']['reason'] == seen['reason']
+    assert got['break']['time'] == pytest.approx(2.5, abs=1e-12)

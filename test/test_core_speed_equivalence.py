@@ -6,6 +6,7 @@ computation, the storage rule's column sums and kappa comprehensions against the
 straightforward sums and loop it replaced, the supervisor's and the sensor checks'
 inline passing tests against the rule functions, the translated C_cat against shapely's
 affinity.translate, and the compiled kernel's one-array entry against the Python RK4.
+The fused in-process loop against the reference scheduler: test_fused_loop.py.
 """
 
 from __future__ import annotations

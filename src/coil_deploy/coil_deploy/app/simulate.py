@@ -32,7 +32,6 @@ def parse_args(argv=None) -> argparse.Namespace:
 def run_in_process(scenario_files, out: Path, record: bool = True, report: bool = True,
                    quiet: bool = False) -> dict:
     """Run a scenario in one process; return the summary (also written to out)."""
-    from coil_deploy.bag.writer import BagWriter, SimulationSink
     from coil_deploy.core.loop.simulation import run
     from coil_deploy.core.params.table import scenario_for_node
     from coil_deploy.core.growth.source import growth_profiles, profile_for_node
@@ -47,6 +46,7 @@ def run_in_process(scenario_files, out: Path, record: bool = True, report: bool 
     out.mkdir(parents=True, exist_ok=True)
     bag = sink = None
     if record:
+        from coil_deploy.bag.writer import BagWriter, SimulationSink   # (rosbags: only here)
         bag_dir = out / 'bag'
         if bag_dir.exists():
             raise ScenarioError(f'{bag_dir} exists already: choose a new --out directory')

@@ -16,7 +16,6 @@ from typing import NamedTuple
 import numpy as np
 import shapely
 from numpy.polynomial import Polynomial
-from scipy.optimize import brentq
 from shapely.geometry import LineString, Point, Polygon
 
 from coil_deploy.core.model.kinematics import inverse_kinematics
@@ -214,6 +213,7 @@ def delta_w_brentq(region: FeasibleRegion, x: float, y: float, w: float,
     The curve at w - s passes through x* exactly when x* + s c0 lies on the curve at w, so
     Delta_w = s. The bracket starts at the bisection's (0, 2 dy0) and widens if needed.
     """
+    from scipy.optimize import brentq       # here: importing it costs every process 0.4 s
     c0x, c0y = region.c0
 
     def e(s: float) -> float:

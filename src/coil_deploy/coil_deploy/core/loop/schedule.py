@@ -1,4 +1,4 @@
-"""The lockstep schedule shared by the nodes (the contract of core/simulation.py).
+"""The lockstep schedule shared by the nodes (the contract of core/loop/simulation.py).
 
 At control tick k every node uses the plant's newest sensor samples published by k and
 the other nodes' outputs of tick k - P; the plant applies the outputs of tick k. This
@@ -44,7 +44,8 @@ class Schedule:
 
     def sensors_at(self, k: int) -> bool:
         """Whether the controllers had both sensor streams at tick k (and so published)."""
-        return k >= 0 and self.fbg_tick(k) is not None and self.fluoro_tick(k) is not None
+        return (k >= 0 and self.fbg.latest_published(k) is not None
+                and self.fluoro.latest_published(k) is not None)
 
     def previous(self, k: int) -> int | None:
         """The tick whose node outputs are used at tick k (None at the first tick)."""

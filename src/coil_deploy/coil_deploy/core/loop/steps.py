@@ -4,8 +4,9 @@ A step declares what it needs for control tick k (``requirements(k)``: input top
 the stamp tick of the sample it must hold) and computes that tick (``step(k, inputs)``:
 the inputs it asked for, decoded; returns {output topic: payload}). It holds its own
 explicit state, reads no clock and knows nothing of rclpy: core/loop/simulation.py
-schedules the steps in the lockstep order in one process, the rclpy nodes (ros/) carry
-their messages; both therefore compute the same numbers (the lockstep contract).
+schedules the steps in the lockstep order in one process (its fused loop, fused.py, builds
+the inputs these requirements name once per tick), the rclpy nodes (ros/) carry their
+messages; both therefore compute the same numbers (the lockstep contract).
 
 Lockstep data flow at control tick k (P physics ticks per control tick): the plant's
 newest sensor samples published by k, the other nodes' outputs of k - P (initial values
@@ -68,6 +69,8 @@ REGION = '/constraints/feasible_region'
 MARKERS = '/visualization/markers'
 DIAGNOSTICS = '/diagnostics'
 
+isfinite, PI = math.isfinite, math.pi
+
 REGION_PERIOD_S = 0.1        # C_join polygon and markers: 10 Hz (they change slowly)
 DIAGNOSTICS_PERIOD_S = 1.0   # each node's periodic status
 
@@ -78,7 +81,10 @@ def every(period_s: float, schedule: Schedule) -> int:
 
 
 def finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    for v in values:            # (a loop: all() over a generator costs more per tick)
+        if not isfinite(v):
+            return False
+    return True
 
 
 # A controller never computes from a sample that cannot be a measurement (the supervisor
@@ -86,11 +92,14 @@ def finite(*values: float) -> bool:
 # so its outputs stay finite and bounded. The limits are physical, not tuning: a relative
 # bend beyond pi, a base displacement beyond the 1 m the scenario range allows.
 def plausible_bends(bends) -> bool:
-    return len(bends) == 2 and all(math.isfinite(b) and abs(b) <= math.pi for b in bends)
+    if len(bends) != 2:
+        return False
+    b1, b2 = bends
+    return isfinite(b1) and abs(b1) <= PI and isfinite(b2) and abs(b2) <= PI
 
 
 def plausible_w(w: float) -> bool:
-    return math.isfinite(w) and abs(w) <= 1.0
+    return isfinite(w) and abs(w) <= 1.0
 
 
 class Plausible:

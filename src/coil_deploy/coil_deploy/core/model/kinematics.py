@@ -101,7 +101,10 @@ def exact_key(*values: float) -> tuple:
     """A key equal for two argument lists only when their floats are the same bits:
     equal floats differ in bits only as 0.0 and -0.0, so zeros carry their sign (a NaN
     equals only itself, the same object: the same bits). For caches of pure results."""
-    return values + tuple(math.copysign(1.0, v) for v in values if v == 0.0)
+    for v in values:
+        if v == 0.0:            # (rare: without zeros the key is the values themselves)
+            return values + tuple(math.copysign(1.0, v) for v in values if v == 0.0)
+    return values
 
 
 def _wrap(angle: float) -> float:

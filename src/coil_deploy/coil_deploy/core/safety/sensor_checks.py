@@ -21,6 +21,8 @@ from typing import Sequence
 MAX_REPEATS = 3
 RECENT = 8
 
+isfinite = math.isfinite
+
 
 @dataclass(frozen=True)
 class StreamLimits:
@@ -57,7 +59,7 @@ class SensorStream:
                 return (f'sensor_burst: {lim.topic} repeated the sample stamped '
                         f'{stamp:.4f} s {self.recent[key]} times (more than {MAX_REPEATS})')
             return None
-        reason = self._check(stamp, values)
+        reason = None if self._plausible(stamp, values) else self._reason(stamp, values)
         self.stamp, self.values = stamp, values
         self.recent[key] = 0
         while len(self.recent) > RECENT:
@@ -66,6 +68,7 @@ class SensorStream:
         return reason
 
     def _check(self, stamp: float, values: tuple[float, ...]) -> str | None:
+        """The reason of one sample, without keeping it (``sample`` does the same inline)."""
         if self._plausible(stamp, values):
             return None
         return self._reason(stamp, values)
@@ -75,18 +78,21 @@ class SensorStream:
         common case, checked in one pass); False: ask _reason."""
         lim = self.limits
         n = len(lim.names)
-        if len(values) < n or not (math.isfinite(stamp) and stamp >= 0.0):
+        if len(values) < n or not (isfinite(stamp) and stamp >= 0.0):
             return False
-        bound, isfinite = lim.bound, math.isfinite
-        for v in values[:n]:
+        if len(values) > n:
+            values = values[:n]             # (the names' values only, as _reason)
+        bound = lim.bound
+        for v in values:
             if not (isfinite(v) and abs(v) <= bound):
                 return False
-        if self.stamp is None:
+        previous = self.stamp
+        if previous is None:
             return True
-        if not stamp > self.stamp or stamp - self.stamp < lim.min_interval:
+        if not stamp > previous or stamp - previous < lim.min_interval:
             return False
         jump = lim.max_jump
-        for v, p in zip(values[:n], self.values):
+        for v, p in zip(values, self.values):
             if abs(v - p) > jump:
                 return False
         return True

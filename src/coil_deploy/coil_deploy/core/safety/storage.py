@@ -264,8 +264,10 @@ class StorageMonitor:
         tm, qh, vh, (cc, dd, cd) = self._fit()
         mid = self.samples[len(self.samples) // 2]
         dl, gdl = compression_and_gradient(m, qh, mid[3], mid[4])
-        s = min(dl, 0.0) ** 2
-        gw = (m.k_s * min(dl, 0.0) * gdl[0], m.k_s * min(dl, 0.0) * gdl[1])   # grad W
+        compressed = min(dl, 0.0)
+        s = compressed ** 2
+        ks = m.k_s
+        gw = (ks * compressed * gdl[0], ks * compressed * gdl[1])             # grad W
         qs = self.q_ref
         v = catheter_storage(m, qh, vh, qs)
         self.value = v
@@ -285,8 +287,8 @@ class StorageMonitor:
         (a1, a2), (b1, b2) = storage_gradient(m, qh, vh, qs)
         sd = 0.0
         for kap in (self.kappas[0], self.kappas[-1]):
-            e1 = a1 + kap * min(dl, 0.0) * gdl[0]            # + kappa/2 ds/dq
-            e2 = a2 + kap * min(dl, 0.0) * gdl[1]
+            e1 = a1 + kap * compressed * gdl[0]              # + kappa/2 ds/dq
+            e2 = a2 + kap * compressed * gdl[1]
             A1, B1 = e1 + e2, b1 + b2
             var = sig2 * (A1 * A1 * cc + 2.0 * A1 * B1 * cd + B1 * B1 * dd
                           + e2 * e2 * cc + 2.0 * e2 * b2 * cd + b2 * b2 * dd)

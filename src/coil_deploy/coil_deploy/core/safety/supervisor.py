@@ -106,6 +106,13 @@ def command_out_of_range(commands: Sequence[float], max_torque: float, max_speed
     return None
 
 
+def _all_finite(values: Sequence[float]) -> bool:
+    for v in values:            # (a loop: all() over a generator costs more per tick)
+        if not math.isfinite(v):
+            return False
+    return True
+
+
 def _commands_in_range(commands: Sequence[float], max_torque: float, max_speed: float,
                        max_injection: float) -> bool:
     """True where command_out_of_range certainly finds nothing (its comparisons); False:
@@ -184,7 +191,7 @@ class Supervisor:
         b1, b2 = inp.bends[0], inp.bends[1]
         w, t_c, fe, commands = inp.w, inp.t_c, inp.force_estimate, inp.commands
         if not (isfinite(b1) and isfinite(b2) and isfinite(w) and isfinite(t_c)
-                and isfinite(fe) and all(isfinite(c) for c in commands)):
+                and isfinite(fe) and _all_finite(commands)):
             return non_finite((('/fbg/joint_states', inp.bends),
                                ('/fluoro/base_displacement', w), ('/coil/growth', t_c),
                                ('/contact/force_estimate', fe),

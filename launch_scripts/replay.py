@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         return EXIT_INVALID
     import rclpy
     from coil_deploy.contract import wire
-    from coil_deploy.ros.common import qos, topic_qos
+    from coil_deploy.ros.qos import qos, topic_qos
     from coil_deploy.contract.topics import BY_NAME
     from coil_deploy.ros.nodes.recorder import message_class
     from coil_deploy.contract.topics import BY_NAME, CLOCK

@@ -73,7 +73,7 @@ class Probe:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool
         from std_srvs.srv import Trigger
-        from coil_deploy.ros.common import qos, topic_qos
+        from coil_deploy.ros.qos import qos, topic_qos
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node(name, context=self.ctx)
@@ -91,9 +91,11 @@ class Probe:
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                               topic_qos('/diagnostics'))
         # A writer on the sensors only where a test injects (writer identity, ros/writers.py:
-        # any other writer present is a foreign_publisher break); named 'plant_simulator'
-        # and present before the graph starts, it is pinned as the plant's (no SROS2: names
-        # are not authenticated), so the sample checks are what these tests exercise
+        # any other writer present is a foreign_publisher break); named INJECTOR, which the
+        # scenario lets every node trust (writers.also_trust, TRUST_INJECTOR), so the
+        # sample checks are what these tests exercise. (Named 'plant_simulator' instead, it
+        # was pinned as the plant's, and a node that discovered the real plant's writer
+        # after activation broke the run as a foreign_publisher: make faults, 2026-12-18)
         self.pubs = {t: n.create_publisher(JointState, t, topic_qos(t))
                      for t in ((FBG, FLUORO) if publishes else ())}
         self.reset_client = n.create_client(Trigger, '/safety/reset')
@@ -238,6 +240,8 @@ def _stop_graphs():
 # which the 60 ms default rightly treats as a lost node; here it must not mask the fault
 # under test
 PATIENT = '/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 3.0\n'
+INJECTOR = 'fault_injector'
+TRUST_INJECTOR = f'/**:\n  ros__parameters:\n    writers:\n      also_trust: {INJECTOR}\n'
 
 
 def deploying(tmp_path, duration: float = 30.0, extra: str = '', patient: bool = False):
@@ -262,7 +266,7 @@ def commands_finite(bag) -> list[str]:
 
 
 def assert_clean_stop(s) -> None:
-    """Every node went through its stop (acknowledged, counted: nodes.common.run_node) and
+    """Every node went through its stop (acknowledged, counted: ros/runner.py run_nodes) and
     none had to be killed. Exit 0, or 1 when DDS teardown hung after the count (seen in
     about 1 of 50 stops here; faulthandler prints where) - never a crash or a kill."""
     assert len(s['published_messages']['nodes']) == 6, sorted(s['published_messages']['nodes'])
@@ -353,8 +357,9 @@ INJECTIONS = {
 @pytest.mark.parametrize('fault', list(INJECTIONS))
 def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
     fbg_values, fluoro_values, offset, count, expected = INJECTIONS[fault]
-    g = Graph(tmp_path, deploying(tmp_path, duration=3.0, patient=True),
-              probe_name='plant_simulator', probe_publishes=True)
+    g = Graph(tmp_path, deploying(tmp_path, duration=3.0, patient=True)
+              + [override(tmp_path, 'trust.yaml', TRUST_INJECTOR)],
+              probe_name=INJECTOR, probe_publishes=True)
     g.wait_clock(1.0)
     assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= 3, 10.0)
     stamp, real = g.probe.latest[topic]

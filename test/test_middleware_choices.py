@@ -37,17 +37,17 @@ def test_a_node_process_chooses_the_transport_before_rclpy_init(monkeypatch):
     """run_node (every node's main) sets it before the participant exists: rclpy.init
     sees it."""
     import rclpy
-    from coil_deploy.ros import common
+    from coil_deploy.ros import runner
     monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
     seen = []
 
     def init(*args, **kwargs):
         import os
         seen.append(os.environ.get(TRANSPORT_VARIABLE))
-        raise common.rclpy.impl.implementation_singleton.rclpy_implementation.RCLError(
+        raise runner.rclpy.impl.implementation_singleton.rclpy_implementation.RCLError(
             'stop here')
     monkeypatch.setattr(rclpy, 'init', init)
-    code = common.run_node('probe', lambda: None, ['probe'])
+    code = runner.run_node('probe', lambda: None, ['probe'])
     assert seen == ['UDPv4'] and code == 2
     monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
 
@@ -99,3 +99,19 @@ def test_summary_takes_the_live_break_when_the_bag_missed_it(tmp_path):
     got = summary_from_bag(bag, v, 'lockstep', 1.0, 'break', {}, seen_break=seen)
     assert got['break']['reason'] == seen['reason']
     assert got['break']['time'] == pytest.approx(2.5, abs=1e-12)
+
+
+def test_consecutive_domain_claims_never_reuse_the_last_id():
+    """A graph after a graph in one process gets another ROS_DOMAIN_ID, so a straggler of
+    the previous graph is never discovered by the next one."""
+    from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
+    seen = []
+    for _ in range(5):
+        domain = claim_domain_id()
+        assert 1 <= domain <= 101
+        seen.append(domain)
+        release_domain_id(domain)
+    assert all(a != b for a, b in zip(seen, seen[1:])), seen
+    mine = claim_domain_id(42)                   # a user's id is kept as given
+    release_domain_id(mine)
+    assert mine == 42

@@ -194,7 +194,7 @@ class Collector:
 
     def __init__(self, topics: list[str], domain: int) -> None:
         import rclpy
-        from coil_deploy.ros.common import qos
+        from coil_deploy.ros.qos import qos
         from coil_deploy.ros.nodes.recorder import message_class
         from coil_deploy.contract.topics import BY_NAME
         from rclpy.experimental import EventsExecutor

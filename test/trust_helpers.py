@@ -62,7 +62,7 @@ class Republisher(OutsideNode):
     def __init__(self, domain: int, name: str = 'fbg_republisher', offset: float = 0.002):
         super().__init__(domain, name)
         from sensor_msgs.msg import JointState
-        from coil_deploy.ros.common import topic_qos
+        from coil_deploy.ros.qos import topic_qos
         self.offset, self.sent, self.first_sent = offset, 0, None
         self.sent_matched = 0
         self._done: set = set()
@@ -92,7 +92,8 @@ class Injector(OutsideNode):
     def __init__(self, domain: int, name: str, topic: str) -> None:
         super().__init__(domain, name)
         from coil_deploy.contract.topics import BY_NAME
-        from coil_deploy.ros.common import message_class, topic_qos
+        from coil_deploy.ros.inputs import message_class
+        from coil_deploy.ros.qos import topic_qos
         self.topic = topic
         self.cls = message_class(BY_NAME[topic].type)
         self.created = time.time()
@@ -119,7 +120,8 @@ class Bystander(OutsideNode):
     def __init__(self, domain: int, topics=(FBG, '/safety/break')) -> None:
         super().__init__(domain, 'quiet_bystander')
         from coil_deploy.contract.topics import BY_NAME
-        from coil_deploy.ros.common import message_class, topic_qos
+        from coil_deploy.ros.inputs import message_class
+        from coil_deploy.ros.qos import topic_qos
         self.received = {t: 0 for t in topics}
         for t in topics:
             self.node.create_subscription(message_class(BY_NAME[t].type), t,
@@ -136,7 +138,8 @@ class Watcher(OutsideNode):
     def __init__(self, domain: int, realtime: bool = False) -> None:
         super().__init__(domain, 'loss_watcher')
         from coil_deploy.contract.topics import BY_NAME
-        from coil_deploy.ros.common import message_class, qos
+        from coil_deploy.ros.inputs import message_class
+        from coil_deploy.ros.qos import qos
         self.arrivals: dict[str, list[float]] = {t: [] for t in COMMANDS + (FBG,)}
         self.plant_final: tuple[float, dict] | None = None
         for t in self.arrivals:

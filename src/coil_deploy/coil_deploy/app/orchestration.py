@@ -28,13 +28,21 @@ SETTLE_S = 1.0
 _domain_locks: dict[int, object] = {}
 
 
+_claims = [0]                  # offset of this process's next automatic pick
+
+
 def claim_domain_id(preferred: int | None = None) -> int:
     """A ROS_DOMAIN_ID held for this process by a lock file, so that concurrent runs and
     tests on this machine never share one. An id given by the user is kept (and locked
-    if free, so automatic picks avoid it); otherwise the first free one from 1..101."""
+    if free, so automatic picks avoid it); otherwise a free one from 1..101, never the one
+    this process claimed last: a test process runs graph after graph, and a straggler
+    of the previous graph (a node still shutting down after a kill test) was discovered
+    by the next one on the same id, pinned as the plant's writer, and the real plant's
+    writer broke the run as a foreign_publisher (make faults, 2026-12-18)."""
     import fcntl
+    start = os.getpid() + _claims[0]
     candidates = [preferred] if preferred is not None else \
-        [(os.getpid() + i) % 101 + 1 for i in range(101)]
+        [(start + i) % 101 + 1 for i in range(101)]
     for domain in candidates:
         f = open(f'/tmp/coil_deploy_domain_{domain}.lock', 'w')
         try:
@@ -45,6 +53,8 @@ def claim_domain_id(preferred: int | None = None) -> int:
                 return preferred           # the user's choice stands; another run holds it
             continue
         _domain_locks[domain] = f          # held until this process exits
+        if preferred is None:
+            _claims[0] += 7                  # the next claim starts elsewhere (7: coprime to 101)
         return domain
     raise RuntimeError('no free ROS_DOMAIN_ID in 1..101')
 

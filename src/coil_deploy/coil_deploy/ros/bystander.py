@@ -79,7 +79,7 @@ def profile_for(topic: str, mode: str, publishers=()):
     from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
                            qos_profile_best_available, qos_profile_sensor_data)
     if mode == 'topic':
-        from coil_deploy.ros.common import qos
+        from coil_deploy.ros.qos import qos
         role = BY_NAME[topic].role if topic in BY_NAME else 'status'
         return qos(role)                      # no lease: matches writers with or without
     if mode == 'default':
@@ -164,7 +164,7 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
     ``types``: the type names of topics outside design.md found so far (filled here)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from coil_deploy.ros.common import message_class
+    from coil_deploy.ros.inputs import message_class
     record = {'joined': time.monotonic(), 'joined_wall': time.time()}
     mine = {t: Tally() for t, _ in topics}         # this visit's share of ``tallies``
     context = rclpy.Context()
@@ -269,7 +269,7 @@ def main(argv=None) -> int:
     name = args.name or f'bystander_{os.getpid()}'
     tallies = {t: Tally() for t, _ in topics}
     import rclpy  # noqa: F401  (imported before the wait: the join is then on time)
-    import coil_deploy.ros.common  # noqa: F401
+    import coil_deploy.ros.inputs  # noqa: F401  (likewise)
     started = _T0
     time.sleep(max(0.0, _T0 + args.join_after - time.monotonic()))   # then join: mid-run
     visits, types, interrupted = [], {}, False

@@ -7,12 +7,12 @@
 As a ROS 2 component container does: each node is still its own rclpy Node, with its own
 name, parameters, topics and lifecycle services, exactly as ``ros2 run coil_deploy
 <node>`` builds it, so the graph is the same; only the process is shared (one DDS
-participant, one executor: ros/common.py make_executor). The ``--ros-args`` apply to
+participant, one executor: ros/runner.py make_executor). The ``--ros-args`` apply to
 every node; ``--param NODE:NAME=VALUE`` (repeatable; no ':=', which rcl would take for a
 remap rule) to one node only (its node-local arguments, which win), as a component's own
 parameters in a load request do. Start-up, refusal of bad parameters (exit 2), signals,
 the published-message counts at stop (one line, per node inside) and exit codes are
-run_node's (ros/common.py run_nodes).
+run_node's (ros/runner.py run_nodes).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def main(args=None) -> int:
     except ValueError as exc:
         print(f'container: refusing to start: {exc}', file=sys.stderr, flush=True)
         return EXIT_INVALID
-    from coil_deploy.ros.common import run_nodes
+    from coil_deploy.ros.runner import run_nodes
     return run_nodes('container', [factory(n, own[n]) for n in names], argv)
 
 

@@ -22,9 +22,10 @@ from rclpy.clock import Clock as RosClock, ClockType
 from coil_deploy.contract import wire
 from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
 from coil_deploy.ros.bond import BondServer, BondWatch
-from coil_deploy.ros.common import (TickInputs, bool_value, declare_mode,
-                                      declare_scenario_parameters, repeating, stamp_ns,
-                                      status_broken, subscribe, tick_of, topic_qos)
+from coil_deploy.ros.inputs import (TickInputs, bool_value, stamp_ns, status_broken, subscribe, tick_of)
+from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
+from coil_deploy.ros.publications import repeating
+from coil_deploy.ros.qos import topic_qos
 from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.ros.managed import ManagedNode
 

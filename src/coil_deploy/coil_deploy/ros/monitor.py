@@ -12,7 +12,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from coil_deploy.ros.common import qos, stamp_ns, topic_qos
+from coil_deploy.ros.qos import qos, topic_qos
+from coil_deploy.ros.inputs import stamp_ns
 from coil_deploy.contract.topics import BY_NAME
 
 

@@ -1,6 +1,6 @@
 """Writer identity in a running node: drop samples while a foreign writer is present.
 
-Every subscription a node makes goes through ros.common.subscribe, which hands each
+Every subscription a node makes goes through ros.inputs.subscribe, which hands each
 sample to ``WriterGuard.admit`` first. The rules are core.safety.writers.WriterIdentity's
 (who may publish what: contract.sros2_policy.publishers_of, from graph.py); this module
 feeds it what rclpy shows:
@@ -13,7 +13,7 @@ feeds it what rclpy shows:
   so every expected writer is there; they are pinned then.
 
 Per-sample identity: rclpy 7.1.6's MessageInfo carries no publisher GID, and the
-EventsExecutor the nodes spin (ros.common.make_executor) does not pass MessageInfo at all
+EventsExecutor the nodes spin (ros.runner.make_executor) does not pass MessageInfo at all
 (a callback taking it raises SystemError there; measured), so the publication sequence
 number cannot be used either. A sample is therefore accepted only while every publisher
 of its topic is pinned (WriterIdentity.sample with gid None); while a foreign one is

@@ -13,7 +13,7 @@ from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.loop.steps import (DELTA_W, DIAGNOSTICS, FLUORO, REGION, TIP_TARGET, WDOT,
                                          BaseStep)
 from coil_deploy.core.model.catheter import model_from_values
-from coil_deploy.ros.common import run_node
+from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
 
 

@@ -11,7 +11,7 @@ from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.growth.source import profile_for_node
 from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.loop.steps import DIAGNOSTICS, GROWTH, INJECTION, GrowthStep
-from coil_deploy.ros.common import run_node
+from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
 
 

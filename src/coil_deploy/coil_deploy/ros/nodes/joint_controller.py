@@ -14,7 +14,7 @@ from coil_deploy.core.loop.steps import (DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMAT
                                          JOINT_TARGETS, MARKERS, TIP_TARGET, TORQUE, JointStep)
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.model.kinematics import inverse_kinematics
-from coil_deploy.ros.common import run_node
+from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from coil_deploy.core.growth.rate import InjectionSchedule
 from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.loop.steps import INJECTION, OperatorStep
-from coil_deploy.ros.common import run_node
+from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
 
 

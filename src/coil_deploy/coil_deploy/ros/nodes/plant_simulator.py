@@ -37,10 +37,13 @@ from coil_deploy.bag.encoders import encode
 from coil_deploy.core.growth.source import profile_for_node
 from coil_deploy.ros.realtime import DeadlineLoop
 from coil_deploy.ros.bond import BondServer, BondWatch
+from coil_deploy.contract.graph import WIRING
 from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
-from coil_deploy.ros.common import (TickInputs, bool_value, declare_mode,
-                                      declare_scenario_parameters, joint_values, qos, repeating, run_node, status_broken,
-                                      subscribe, tick_of, topic_qos, vector_values)
+from coil_deploy.ros.inputs import (TickInputs, bool_value, joint_values, status_broken, subscribe, tick_of, vector_values)
+from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
+from coil_deploy.ros.qos import qos, topic_qos
+from coil_deploy.ros.publications import repeating
+from coil_deploy.ros.runner import run_node
 from coil_deploy.contract.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
                                 LIVELINESS_LEASE_S, RECORDER_PROGRESS)
 from coil_deploy.core.loop.schedule import Schedule
@@ -93,6 +96,7 @@ class PlantSimulator(ManagedNode):
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
         self.recorded_tick = -1
         self.started = False
+        self._first_tick_pending = False    # lockstep: tick 0 waits for matched readers
         self.finished = False
         self.latencies: list[float] = []
         self.late_steps = 0                 # realtime: loop passes with > 1 tick due
@@ -111,7 +115,8 @@ class PlantSimulator(ManagedNode):
                                f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
 
     def configure_endpoints(self) -> None:
-        q = topic_qos
+        def q(name):
+            return topic_qos(name, self.realtime)
         self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
             ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
             ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
@@ -320,7 +325,8 @@ class PlantSimulator(ManagedNode):
         self.started = True
         self.t_wall0 = time.monotonic()
         if not self.realtime:
-            self._publish_tick()
+            self._first_tick_pending = True     # sent by _watch once the readers match
+            self._watch()
         else:
             self._rt_thread = threading.Thread(target=self._realtime_loop, daemon=True,
                                                name='plant_realtime_loop')
@@ -396,9 +402,37 @@ class PlantSimulator(ManagedNode):
             return True
         return False
 
+    def _readers_matched(self) -> bool:
+        """Every reader the wiring names for the plant's volatile lockstep streams (the
+        sensors, /clock) is matched with this node's writer (DDS-level, not the graph)."""
+        return all(self.pub[t].get_subscription_count() >= len(WIRING[t][1])
+                   for t in (FBG, FLUORO, CLOCK))
+
+    def _send_first_tick(self) -> None:
+        """Tick 0 goes out once every wiring reader of the sensors and /clock is matched,
+        or after lockstep.stall_recovery (then the re-sends take over). The orchestrator
+        activates the plant once its own graph shows every endpoint, but a reader can be
+        matched with the plant's writer later than that: a volatile tick-0 sample sent
+        before is lost for it, and three re-sends 0.25 s apart did not always cover the gap
+        (a lockstep stuck at tick 0, make faults 2026-12-18)."""
+        waited = time.monotonic() - self.t_wall0
+        if not self._readers_matched() and waited < self.stall_recovery:
+            return
+        self._first_tick_pending = False
+        if waited >= self.stall_recovery:
+            self.get_logger().warning(
+                f'lockstep start: not every reader of the sensors and /clock matched after '
+                f'{waited * 1e3:.0f} ms; tick 0 sent (re-sent while unanswered)')
+        self._publish_tick()
+        self._last_progress = time.monotonic()
+
     def _watch(self) -> None:
-        """Steady 10 ms check in lockstep: re-try a held tick; the dead-man switch."""
+        """Steady 5 ms check in lockstep: the first tick; re-try a held tick; the dead-man
+        switch."""
         if self.realtime or not self.started or self.finished:
+            return
+        if self._first_tick_pending:
+            self._send_first_tick()
             return
         k = self.plant.tick
         self._on_input()
@@ -446,7 +480,7 @@ class PlantSimulator(ManagedNode):
         settled):
         publish the waiting tick's sensor samples and /clock again, and say what is
         missing. The nodes repeat their own outputs likewise (ControlNode)."""
-        if self.finished or self.realtime or not self.started:
+        if self.finished or self.realtime or not self.started or self._first_tick_pending:
             return
         last = getattr(self, '_last_progress', self.t_wall0)
         if time.monotonic() - last > self.stall_recovery:

@@ -25,14 +25,15 @@ from collections import deque
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 from coil_deploy.bag.writer import BagWriter
-from coil_deploy.ros.common import message_class, qos, run_node
+from coil_deploy.ros.inputs import message_class
+from coil_deploy.ros.qos import qos, recorder_qos
+from coil_deploy.ros.runner import run_node
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
-from coil_deploy.contract.topics import LATCHED, RECORDER_PROGRESS, TOPICS
+from coil_deploy.contract.topics import RECORDER_PROGRESS, TOPICS
 
 
 # Topics whose messages carry no stamp: only a repeat of the very last one is dropped.
@@ -65,14 +66,8 @@ class Recorder(Node):
         self.progress = self.create_publisher(Header, RECORDER_PROGRESS.name,
                                               qos(RECORDER_PROGRESS.role))
         for topic in topics:
-            # Keep-all on the reader: a recorder that stalls for a moment (a chunk written
-            # to disk, the GIL) must queue, not drop, what reliable writers delivered.
-            profile = qos(topic.role)          # no lease requested: accepts any writer
-            profile.history = HistoryPolicy.KEEP_ALL
-            if self.realtime and topic.role != LATCHED:
-                # never back-pressure a realtime writer (module docstring)
-                profile.reliability = ReliabilityPolicy.BEST_EFFORT
-                profile.durability = DurabilityPolicy.VOLATILE
+            # realtime: best effort, never back-pressuring a writer (module docstring)
+            profile = recorder_qos(topic.role, self.realtime)
             self.create_subscription(message_class(topic.type), topic.name,
                                      self._writer_for(topic.name), profile, raw=True)
 

@@ -28,8 +28,9 @@ from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
                                          INJECTION, STATUS, TORQUE, WDOT, SupervisorStep)
 from coil_deploy.bag.encoders import encode
-from coil_deploy.ros.common import (TickInputs, joint_values, run_node, subscribe, topic_qos,
-                                      vector_values)
+from coil_deploy.ros.inputs import TickInputs, joint_values, subscribe, vector_values
+from coil_deploy.ros.runner import run_node
+from coil_deploy.ros.qos import topic_qos
 from coil_deploy.ros.control_node import ControlNode
 from coil_deploy.contract.topics import (ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S,
                                 LIVELINESS_LEASE_S)
@@ -80,7 +81,8 @@ class SafetySupervisorNode(ControlNode):
 
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
-        q = topic_qos
+        def q(name):
+            return topic_qos(name, self.realtime)
         for topic, cb in (('/fbg/joint_states', self._on_fbg),
                           ('/fluoro/base_displacement', self._on_fluoro),
                           ('/coil/growth', self._on_growth),

@@ -1,0 +1,121 @@
+"""What a node receives: subscriptions through writer identity (ros/writers.py) taking
+wire bytes, the few fields decoded from them (contract/cdr.py), and the samples kept by
+tick for the lockstep contract."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rclpy.node import Node
+
+from coil_deploy.contract.topics import BY_NAME
+from coil_deploy.ros.qos import topic_qos
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def tick_of(ns: int, h_ns: int) -> int:
+    return (ns + h_ns // 2) // h_ns
+
+
+class TickInputs:
+    """Messages of one topic kept by tick, so a lockstep node finds the sample of exactly
+    the tick it needs even when a newer one has already arrived."""
+
+    def __init__(self, keep: int = 64) -> None:
+        self.by_tick: dict[int, Any] = {}
+        self.latest_tick: int | None = None
+        self.keep = keep
+
+    def put(self, tick: int, value: Any) -> None:
+        self.by_tick[tick] = value
+        if self.latest_tick is None or tick > self.latest_tick:
+            self.latest_tick = tick
+        while len(self.by_tick) > self.keep:         # oldest first (insertion order)
+            del self.by_tick[next(iter(self.by_tick))]
+
+    def get(self, tick: int) -> Any:
+        return self.by_tick.get(tick)
+
+    def latest(self) -> Any:
+        return None if self.latest_tick is None else self.by_tick[self.latest_tick]
+
+
+def message_class(type_name: str):
+    """The rclpy message class of a 'pkg/msg/Name' type."""
+    import importlib
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
+    """Subscribe with the topic's type and QoS, taking the wire bytes (raw): the node
+    decodes the few fields it needs (cdr.read_*), cheaper than rclpy message objects.
+    ``on_liveliness(topic, event)``: called when a writer's liveliness changes."""
+    # Writer identity (ros/writers.py): a sample is used only while every publisher of
+    # the topic is one the wiring allows; the matched event re-reads the graph at once
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from coil_deploy.ros.writers import guard_of
+    guard = guard_of(node)
+    guard.add(topic)
+    events = {'matched': lambda event: guard.matched(topic, event)}
+    if on_liveliness is not None:
+        events['liveliness'] = lambda event: on_liveliness(topic, event)
+    kwargs = {'event_callbacks': SubscriptionEventCallbacks(**events)}
+    if on_liveliness is not None:
+        import time
+        arrivals = node.__dict__.setdefault('last_arrival', {})   # topic -> monotonic
+        inner = callback
+
+        def callback(data, _inner=inner):
+            arrivals[topic] = time.monotonic()
+            _inner(data)
+    trusted = callback
+
+    def callback(data, _inner=trusted):
+        if guard.admit(topic):
+            _inner(data)
+    node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
+                             topic_qos(topic, getattr(node, 'realtime', False)),
+                             raw=True, **kwargs)
+
+
+def joint_values(data: bytes, names: tuple[str, ...], field: int = 2) -> tuple[int, tuple]:
+    """(stamp ns, values in ``names`` order) of a JointState; ``field`` 2 position,
+    3 velocity, 4 effort. Unnamed entries are taken in order; a malformed message gives
+    NaN values (the supervisor breaks on them) and stamp -1 if unreadable."""
+    from coil_deploy.contract import cdr
+    try:
+        ns, got_names, *fields = cdr.read_joint_state(data)
+    except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
+        return -1, tuple(math.nan for _ in names)
+    vals = fields[field - 2]
+    if got_names and all(n in got_names for n in names):
+        idx = [got_names.index(n) for n in names]
+    else:
+        idx = list(range(len(names)))
+    return ns, tuple(vals[i] if i < len(vals) else math.nan for i in idx)
+
+
+def vector_values(data: bytes, n: int) -> tuple[int, tuple]:
+    """(stamp ns, n doubles after the header) of a Point/Twist/WrenchStamped."""
+    from coil_deploy.contract import cdr
+    try:
+        return cdr.read_stamped_vector(data, n)
+    except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
+        return -1, tuple(math.nan for _ in range(n))
+
+
+def bool_value(data: bytes) -> bool:
+    """The value of a std_msgs/Bool in wire bytes (4-byte CDR header, one byte)."""
+    return len(data) > 4 and data[4] != 0
+
+
+def status_broken(data: bytes) -> tuple[int, bool]:
+    """(stamp ns, broken) of the supervisor's /safety/status."""
+    from coil_deploy.contract import cdr
+    ns, statuses = cdr.read_diagnostic_array(data)
+    return ns, any(vals.get('broken') == 'true' for *_, vals in statuses)

@@ -309,3 +309,23 @@ def test_beta_star_and_the_speed_needed(model, region):
     # A locally horizontal centre line needs r_t n_perp_y / sin q0 (= beta* at pi/4)
     np.testing.assert_allclose(base_speed_needed(model, r_t, 0.0),
                                r_t * abs(model.n_perp[1]) / math.sin(model.q0), rtol=1e-12)
+
+
+def test_centre_line_fit_is_numpys_least_squares_in_plain_floats(region):
+    """least_squares_polynomial / monomial_coefficients (CPU-independent: no LAPACK, no
+    vectorised numpy) give Polynomial.fit's and convert()'s numbers to ~1e-12, and the
+    region's Horner coefficients are exactly monomial_coefficients of its fit."""
+    from numpy.polynomial import Polynomial
+    from coil_deploy.core.control.constraints import (least_squares_polynomial,
+                                                      monomial_coefficients)
+    xs = np.linspace(0.08, 0.21, 120)
+    ys = 3.0 * xs ** 4 - xs + 0.01 * np.sin(40.0 * xs)
+    mine, ref = least_squares_polynomial(xs, ys, 4), Polynomial.fit(xs, ys, 4)
+    np.testing.assert_allclose(mine.coef, ref.coef, rtol=0, atol=1e-12)
+    assert tuple(mine.domain) == tuple(ref.domain)
+    np.testing.assert_allclose(monomial_coefficients(mine), ref.convert().coef,
+                               rtol=1e-9, atol=1e-12)
+    assert region._coef == monomial_coefficients(region.centre)[::-1]
+    with pytest.raises(AssertionError):        # the comparison can fail: a degree lower
+        np.testing.assert_allclose(least_squares_polynomial(xs, ys, 3).coef[:4],
+                                   ref.coef[:4], rtol=0, atol=1e-12)

@@ -50,8 +50,12 @@ def catheter_region(model: Model, w: float = 0.0, samples: int = 64) -> Polygon:
     q2 = q1 + bends[:, 1]
     bx, by = model.base_point(w)
     l = model.l
-    x = bx + l * (math.cos(model.q0) + np.cos(q1) + np.cos(q2))
-    y = by + l * (math.sin(model.q0) + np.sin(q1) + np.sin(q2))
+    c0, s0 = math.cos(model.q0), math.sin(model.q0)
+    # math.cos/sin (libm) per vertex, not np.cos/np.sin: numpy's vectorised sin/cos take
+    # other code paths on other CPUs (AVX-512) and differ in the last bits, and the golden
+    # bags recorded on one machine then failed the byte-for-byte replay on another
+    x = np.array([bx + l * (c0 + math.cos(a) + math.cos(b)) for a, b in zip(q1, q2)])
+    y = np.array([by + l * (s0 + math.sin(a) + math.sin(b)) for a, b in zip(q1, q2)])
     poly = Polygon(np.column_stack([x, y]))
     return poly if poly.is_valid else poly.buffer(0)
 
@@ -69,7 +73,7 @@ class FeasibleRegion:
                                 'the wall polygon (check model.base_position, '
                                 'model.wall_polygon, model.max_bend)')
         self.centre = fit_centre_line(self.join0, cuts)
-        self._coef = tuple(float(c) for c in self.centre.convert().coef[::-1])  # Horner
+        self._coef = monomial_coefficients(self.centre)[::-1]                  # Horner
         self._wall_edges = _edges(model.wall)
         self.c0 = (math.cos(model.q0), math.sin(model.q0))
         # affinity.translate computes x' = 1 x + 0 y + x_off, y' = 0 x + 1 y + y_off; the
@@ -152,7 +156,49 @@ def fit_centre_line(region: Polygon, cuts: int = 200) -> Polynomial:
         mids_y.append(0.5 * (ys[0] + ys[1]))
     if len(mids_x) < 5:
         raise ScenarioError('C_join is too small to fit a centre line')
-    return Polynomial.fit(mids_x, mids_y, 4)
+    return least_squares_polynomial(mids_x, mids_y, 4)
+
+
+def least_squares_polynomial(xs, ys, degree: int) -> Polynomial:
+    """The least-squares polynomial of ``degree`` through (xs, ys), as Polynomial.fit gives
+    it (x mapped from the data's range onto [-1, 1]), computed in plain Python floats:
+    exactly rounded sums (math.fsum) and Gaussian elimination on the normal equations.
+    Polynomial.fit solves with LAPACK, whose kernels (OpenBLAS picks them by CPU) round
+    differently from one machine to the next; this gives the same bits on every machine,
+    and agrees with it to ~1e-12 here (the mapped basis keeps the 5 x 5 system well
+    conditioned)."""
+    xs, ys = [float(x) for x in xs], [float(y) for y in ys]
+    lo, hi = min(xs), max(xs)
+    off, scl = -(hi + lo) / (hi - lo), 2.0 / (hi - lo)     # numpy's mapparms to [-1, 1]
+    ts = [off + scl * x for x in xs]
+    n = degree + 1
+    powers = [[t ** j for j in range(2 * n - 1)] for t in ts]
+    a = [[math.fsum(p[j + k] for p in powers) for k in range(n)] for j in range(n)]
+    b = [math.fsum(y * p[j] for y, p in zip(ys, powers)) for j in range(n)]
+    for col in range(n):                                   # partial pivoting
+        pivot = max(range(col, n), key=lambda r: abs(a[r][col]))
+        a[col], a[pivot], b[col], b[pivot] = a[pivot], a[col], b[pivot], b[col]
+        for r in range(col + 1, n):
+            f = a[r][col] / a[col][col]
+            a[r] = [arc - f * acc for arc, acc in zip(a[r], a[col])]
+            b[r] -= f * b[col]
+    c = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        c[r] = (b[r] - math.fsum(a[r][k] * c[k] for k in range(r + 1, n))) / a[r][r]
+    return Polynomial(c, domain=[lo, hi], window=[-1.0, 1.0])
+
+
+def monomial_coefficients(p: Polynomial) -> tuple[float, ...]:
+    """p's coefficients in powers of x (x^0 first), expanded from its mapped basis
+    (t = off + scl x) in plain Python (Polynomial.convert convolves with numpy, whose dot
+    product also rounds by CPU)."""
+    off, scl = (float(v) for v in p.mapparms())
+    c = [float(v) for v in p.coef]
+    out = []
+    for m in range(len(c)):
+        out.append(math.fsum(c[i] * math.comb(i, m) * off ** (i - m) * scl ** m
+                             for i in range(m, len(c))))
+    return tuple(out)
 
 
 def _edges(points) -> tuple:

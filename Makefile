@@ -67,7 +67,9 @@ clean:
 # runs/soak/results.json; fails on any unexpected break. Not part of `make test`.
 SOAK_LOCKSTEP ?= 100
 SOAK_REALTIME ?= 5
+# realtime R4-A on this 2-core machine needs SCHED_FIFO (README "Where the time goes")
+SOAK_RT_PRIORITY ?= 50
 .PHONY: soak
 soak: venv
 	$(PY) bench/soak.py --lockstep-runs $(SOAK_LOCKSTEP) --realtime-runs $(SOAK_REALTIME) \
-	  --out runs/soak
+	  --rt-priority $(SOAK_RT_PRIORITY) --out runs/soak

@@ -3,6 +3,7 @@
 
     python bench/soak.py [--lockstep-runs 100] [--realtime-runs 5] [--duration 2.0]
         [--realtime-duration 25] [--noise 0.001] [--out runs/soak] [--max-wall 7200]
+        [--rt-priority 50]
 
 Runs launch_scripts/bringup.py (recorded, no figures) N times on a short R3-A in lockstep
 and M times on R4-A in realtime; every other run of each kind adds 1 mrad FBG noise
@@ -56,6 +57,10 @@ def parse_args(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--lockstep-runs', type=int, default=100, help='short R3-A lockstep runs')
     ap.add_argument('--realtime-runs', type=int, default=5, help='R4-A realtime runs')
+    ap.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                    help='bringup.py --rt-priority N for the realtime runs (0: normal '
+                         'scheduling; on the 2-core machine of the README realtime R4-A '
+                         'needs SCHED_FIFO, see "Where the time goes")')
     ap.add_argument('--duration', type=float, default=2.0,
                     help='simulated s of each lockstep R3-A run (default 2)')
     ap.add_argument('--realtime-duration', type=float, default=None,
@@ -82,6 +87,8 @@ def parse_args(argv=None):
             for n in ('duration', 'max_wall') if not getattr(args, n) > 0]
     if args.realtime_duration is not None and not args.realtime_duration > 0:
         bad.append(f'--realtime-duration = {args.realtime_duration} must be > 0')
+    if not 0 <= args.rt_priority <= 99:
+        bad.append(f'--rt-priority = {args.rt_priority}: allowed 0 (off) or 1..99')
     if args.lockstep_runs + args.realtime_runs == 0:
         bad.append('nothing to run: --lockstep-runs and --realtime-runs are both 0')
     if bad:
@@ -120,7 +127,8 @@ def plan(args, layers) -> list[dict]:
             runs.append({'name': f'{kind}-{i:03d}{"-noise" if noisy else ""}', 'kind': kind,
                          'noise': args.noise if noisy else 0.0,
                          'files': [str(f) for f in files if f is not None],
-                         'qos': QOS_CYCLE[i % len(QOS_CYCLE)]})
+                         'qos': QOS_CYCLE[i % len(QOS_CYCLE)],
+                         'rt_priority': args.rt_priority if kind == 'realtime' else 0})
     return runs
 
 
@@ -222,6 +230,8 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
         argv += ['--scenario', f]
     if run['kind'] == 'realtime':
         argv.append('--realtime')
+        if run.get('rt_priority'):
+            argv += ['--rt-priority', str(run['rt_priority'])]
     bys_argv = [sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics', 'all',
                 '/rosout', '--qos', run['qos'], '--join-after', f'{join_after:.3f}',
                 '--stay', f'{stay:.3f}', '--pause', '0.3', '--repeat', '500', '--until-idle',

@@ -105,3 +105,14 @@ def test_bystander_refuses_bad_options(argv, fragment):
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2 and fragment in proc.stderr, proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+@pytest.mark.parametrize('argv, fragment', [
+    (['--rt-priority', '120'], '--rt-priority = 120: allowed 0 (off) or 1..99'),
+    (['--lockstep-runs', '0', '--realtime-runs', '0'], 'nothing to run'),
+])
+def test_soak_refuses_bad_options(argv, fragment):
+    """make soak's script: exit 2 and the option named, before any run starts."""
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'soak.py'), *argv],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2 and fragment in proc.stderr, (proc.returncode, proc.stderr)

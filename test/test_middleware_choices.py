@@ -1,7 +1,6 @@
 """What the graph's processes choose of the middleware so that a realtime run is not held
 back by it (issue 13; measured causes in each module's docstring):
 
-* ros/middleware.py: UDPv4, not Fast DDS shared memory, in every graph process;
 * ros/nodes/recorder.py: realtime readers are best effort (a lagging recorder never
   blocks a writer), the latched safety state reliable; lockstep readers reliable;
 * ros/log_cache.py: rclpy's caller lookup warmed, so a first log line in a callback
@@ -20,36 +19,8 @@ import pytest
 from rclpy.qos import ReliabilityPolicy
 
 from coil_deploy.contract.topics import LATCHED, TOPICS
-from coil_deploy.ros.middleware import GRAPH_TRANSPORT, TRANSPORT_VARIABLE, choose_transport
 from conftest_report_helpers import synthetic_signals, write_bag
 from test_parameters_table import ros_context  # noqa: F401  (fixture)
-
-
-def test_graph_processes_use_udp_unless_the_user_chose():
-    env = {}
-    assert choose_transport(env) == GRAPH_TRANSPORT == 'UDPv4'
-    assert env == {TRANSPORT_VARIABLE: 'UDPv4'}
-    mine = {TRANSPORT_VARIABLE: 'SHM'}
-    assert choose_transport(mine) == 'SHM' and mine == {TRANSPORT_VARIABLE: 'SHM'}
-
-
-def test_a_node_process_chooses_the_transport_before_rclpy_init(monkeypatch):
-    """run_node (every node's main) sets it before the participant exists: rclpy.init
-    sees it."""
-    import rclpy
-    from coil_deploy.ros import runner
-    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
-    seen = []
-
-    def init(*args, **kwargs):
-        import os
-        seen.append(os.environ.get(TRANSPORT_VARIABLE))
-        raise runner.rclpy.impl.implementation_singleton.rclpy_implementation.RCLError(
-            'stop here')
-    monkeypatch.setattr(rclpy, 'init', init)
-    code = runner.run_node('probe', lambda: None, ['probe'])
-    assert seen == ['UDPv4'] and code == 2
-    monkeypatch.delenv(TRANSPORT_VARIABLE, raising=False)
 
 
 @pytest.mark.parametrize('realtime', [False, True])

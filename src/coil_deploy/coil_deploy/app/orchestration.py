@@ -191,8 +191,6 @@ class GraphRun:
         # recorder) dies: it watches this bond (ros/bond.py)
         self.bond = BondServer(BOND_ORCHESTRATOR)
         self.context = rclpy.Context()
-        from coil_deploy.ros.middleware import choose_transport
-        choose_transport()              # and the node processes inherit it (ros/middleware.py)
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)
         self.executor = EventsExecutor(context=self.context)

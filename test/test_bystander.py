@@ -79,10 +79,13 @@ def check(proc, summary, report, span_end: float, start: float = 0.0):
 
 
 def test_bystander_mid_run_lockstep(tmp_path):
-    files = [R3A, duration_file(tmp_path, 1.5)]
+    # 3 s simulated (~6 s wall here): markers go out at 10 Hz of sim time, and with 1.5 s a
+    # loaded CI run once gave the bystander's visits no marker at all (0 of ~15 sent) while
+    # everything else arrived: the run must outlast a few visits
+    files = [R3A, duration_file(tmp_path, 3.0)]
     proc, summary, report = run_with_bystander(tmp_path, files)
     assert summary['mode'] == 'lockstep'
-    check(proc, summary, report, span_end=1.5)
+    check(proc, summary, report, span_end=3.0)
     # lockstep: nothing the bystander did changes what the graph recorded or published
     assert summary['messages_lost'] == {} and summary['messages_from_elsewhere'] == {}
 

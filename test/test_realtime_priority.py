@@ -207,8 +207,11 @@ def test_refused_rt_priority_warns_once_per_node_and_the_run_goes_on(tmp_path):
     stdout, stderr = proc.communicate(timeout=240)
     assert proc.returncode in (0, 3), stderr          # completed or broke: it ran
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
-    # (a realtime run on this loaded machine may break early: the loop still ran)
-    assert summary['latency']['at_plant']['loop_passes'] > 100
+    # it went on at normal scheduling: the plant's loop ran and reported. How long it ran is
+    # the machine's: realtime at normal priority on this 2-core machine breaks early for
+    # load alone (README "Where the time goes"); a fresh-clone CI run saw 5 passes before a
+    # sensor_stale break (2026-12-18), so no count is asserted beyond "it ran"
+    assert summary['latency']['at_plant']['loop_passes'] >= 1
     assert summary['plant_loop_setup'].startswith('normal scheduling')
     for log in sorted((tmp_path / 'run' / 'logs').glob('*.log')):
         text = log.read_text()

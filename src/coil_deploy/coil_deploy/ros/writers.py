@@ -103,6 +103,15 @@ class WriterGuard:
         for info in self.node.get_publishers_info_by_topic(topic):
             gid = bytes(info.endpoint_gid)
             who = (info.node_name, info.node_namespace)
+            key = gid_key(gid)
+            if (who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]) and key in inp.pinned \
+                    and inp.known.get(key, ('', ''))[0]:
+                # a pinned writer shown nameless for a moment (the graph re-reads the names
+                # when another participant joins): it is still the writer pinned, not a
+                # suspect whose samples would be dropped (a lockstep R3-A with a bystander
+                # joining lost the FBG samples of one tick this way and broke on
+                # heartbeat_lost: fresh-clone CI, 2026-12-18)
+                who = inp.known[key]
             if who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]:
                 first = self.nameless.setdefault(gid, now)
                 waited = now - max(first, self.activation_asked or now)

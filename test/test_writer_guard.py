@@ -1,0 +1,59 @@
+"""ros/writers.py WriterGuard on a fake node's graph (no DDS): what the graph shows, when."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from coil_deploy.ros.writers import UNKNOWN, WriterGuard
+
+FBG = '/fbg/joint_states'
+PLANT_GID = bytes(range(16)) + bytes(8)
+
+
+class FakeNode:
+    def __init__(self):
+        self.graph = {FBG: [('plant_simulator', '/', PLANT_GID)]}
+        self.logged = []
+        self.context = SimpleNamespace(ok=lambda: False)
+
+    def get_name(self):
+        return 'joint_controller'
+
+    def create_timer(self, *args, **kwargs):
+        return None
+
+    def get_logger(self):
+        log = self.logged.append
+        return SimpleNamespace(info=log, error=log, warning=log)
+
+    def get_publishers_info_by_topic(self, topic):
+        return [SimpleNamespace(node_name=n, node_namespace=ns, endpoint_gid=list(g))
+                for n, ns, g in self.graph.get(topic, [])]
+
+
+def active_guard():
+    node = FakeNode()
+    guard = WriterGuard(node)
+    guard.add(FBG)
+    guard.refresh(FBG)
+    guard.activate()
+    assert guard.ids.active and guard.admit(FBG)
+    return node, guard
+
+
+def test_a_pinned_writer_shown_nameless_for_a_moment_keeps_its_samples():
+    node, guard = active_guard()
+    node.graph[FBG] = [(UNKNOWN[0], UNKNOWN[1], PLANT_GID)]     # another participant joined
+    guard.refresh(FBG)                                          # (the poll, a matched event)
+    assert guard.admit(FBG) and FBG not in guard.suspect
+    assert guard.dropped == 0 and not guard.findings
+
+
+def test_a_new_nameless_writer_is_still_suspect():
+    """The exception is for the pinned GID only: another, nameless writer's topic is
+    suspect and its samples dropped (the rule the exception must not weaken)."""
+    node, guard = active_guard()
+    other = bytes([9] * 16) + bytes(8)
+    node.graph[FBG] = [('plant_simulator', '/', PLANT_GID), (UNKNOWN[0], UNKNOWN[1], other)]
+    guard.refresh(FBG)
+    assert not guard.admit(FBG) and FBG in guard.suspect and guard.dropped == 1

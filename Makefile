@@ -44,13 +44,16 @@ OUT ?= runs/studies/$(basename $(notdir $(STUDY)))
 study: venv
 	$(PY) -m coil_deploy.study $(STUDY) --out $(OUT) $(if $(WORKERS),--workers $(WORKERS))
 
-# Fault-detection latency over FAULT_RUNS runs of test/test_faults.py -> runs/faults/
+# Fault-detection latency over FAULT_RUNS runs of the fault, intruder and process-loss tests
+# -> runs/faults/; here (COIL_DEPLOY_FAULT_LOG set) each latency is asserted against its
+# target, and fault_table.py fails on a miss (`make test` allows slack for a loaded machine)
 FAULT_RUNS ?= 3
+FAULT_TESTS ?= test/test_faults.py test/test_foreign_writer.py test/test_process_loss.py
 faults: venv
 	mkdir -p runs/faults; rm -f runs/faults/measurements.jsonl
 	for i in $$(seq $(FAULT_RUNS)); do \
 	  COIL_DEPLOY_FAULT_LOG=$$PWD/runs/faults/measurements.jsonl \
-	    $(PY) -m pytest test/test_faults.py -q -p no:cacheprovider || exit 1; done
+	    $(PY) -m pytest $(FAULT_TESTS) -q -p no:cacheprovider || exit 1; done
 	$(PY) bench/fault_table.py runs/faults/measurements.jsonl --out runs/faults/latency.json
 
 golden: venv

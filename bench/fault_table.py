@@ -4,7 +4,9 @@
     python bench/fault_table.py runs/faults/measurements.jsonl --out runs/faults/latency.json
 
 Prints a Markdown table (fault, runs, median and worst latency in ms) for the README and
-writes the same numbers as JSON.
+writes the same numbers as JSON. Exits 1 when a measurement missed its target (``target_ms``,
+written by the tests' assert_latency): the latency targets are asserted here, in the
+benchmark, where `make test` on a machine of unknown load checks them with slack.
 """
 
 from __future__ import annotations
@@ -42,10 +44,19 @@ def main(argv=None) -> int:
         table[fault] = entry
         print(f"| {fault} | {len(ms)} | {cell(entry['median_ms'])} | "
               f"{cell(entry['worst_ms'])} | {cell(entry['messages_lost'], '{}')} |")
+    missed = [(m['fault'], m['latency_ms'], m['target_ms']) for ms in by_fault.values()
+              for m in ms if m.get('target_ms') is not None and m.get('latency_ms') is not None
+              and m['latency_ms'] >= m['target_ms']]
+    for fault, entry in table.items():
+        targets = {m.get('target_ms') for m in by_fault[fault]} - {None}
+        entry['target_ms'] = max(targets) if targets else None
+        entry['missed'] = sum(1 for f, _, _ in missed if f == fault)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(table, indent=2) + '\n')
-    return 0
+    for fault, latency, target in missed:
+        print(f'MISSED: {fault}: {latency:.1f} ms, target {target:g} ms')
+    return 1 if missed else 0
 
 
 if __name__ == '__main__':

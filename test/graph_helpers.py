@@ -10,6 +10,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 BRINGUP = ROOT / 'launch_scripts' / 'bringup.py'
 CONFIG = ROOT / 'config'
+# Layered over every graph run of the suite whose subject is not the hung-node watchdog: a
+# CI machine of unknown load can stall a lockstep graph longer than its 1 s default (the
+# file says what was measured). COIL_DEPLOY_TEST_DEFAULT_WATCHDOGS=1 runs with the defaults.
+LOADED_MACHINE = CONFIG / 'overlays' / 'loaded_machine.yaml'
+
+
+def on_loaded_machine(files) -> list:
+    """The scenario files with the loaded-machine overlay right after the scenario (the
+    test's own overrides, later, still win)."""
+    files = list(files)
+    if os.environ.get('COIL_DEPLOY_TEST_DEFAULT_WATCHDOGS') == '1' or not files:
+        return files
+    return files[:1] + [LOADED_MACHINE] + files[1:]
 
 
 def override(tmp_path: Path, name: str, text: str) -> Path:
@@ -34,7 +47,7 @@ def bringup(out: Path, scenarios, domain: int | None = None, *extra: str,
     if domain is not None:
         env['ROS_DOMAIN_ID'] = str(domain)
     argv = [sys.executable, str(BRINGUP), '--out', str(out)]
-    for s in scenarios:
+    for s in on_loaded_machine(scenarios):
         argv += ['--scenario', str(s)]
     return subprocess.run(argv + list(extra), env=env, capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT)

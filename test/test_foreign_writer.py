@@ -19,15 +19,14 @@ import time
 
 import pytest
 
-from test_faults import Graph, _stop_graphs, deploying, log_measurement  # noqa: F401
+from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import override
 from trust_helpers import FBG, Bystander, Injector, Republisher, wait_started
 
 pytestmark = pytest.mark.timeout(300)
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
 # under test is the intruder); node_silence stays below heartbeat_timeout (table rule)
-PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n'
-           '      heartbeat_timeout: 1.0\n')
+PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n')
 
 
 def files(tmp_path, duration: float):
@@ -83,11 +82,10 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     # measured: it includes DDS discovery, 35 to 475 ms here)
     start = _start(rep, t_break)
     latency_ms = 1e3 * (t_break - start) if rep.first_sent is not None else 0.0
-    log_measurement(f'2 mrad FBG republisher ({mode})', latency_ms,
-                    sent=rep.sent, from_elsewhere_in_bag=g.summary[
-                        'messages_from_elsewhere'].get(FBG, 0), created_to_break_ms=1e3 * (t_break
-                                                                           - rep.created))
-    assert latency_ms < 100.0, (latency_ms, rep.first_sent, rep.created)
+    assert_latency(f'2 mrad FBG republisher ({mode})', latency_ms, nonnegative=False,
+                   sent=rep.sent, from_elsewhere_in_bag=g.summary[
+                       'messages_from_elsewhere'].get(FBG, 0),
+                   created_to_break_ms=1e3 * (t_break - rep.created))
     # (not asserted: that its messages are in the bag. The recorder records every writer
     # it has matched, but whether the recorder's reader matched the intruder before its
     # few messages went out is DDS's discovery order: 1 of 3 runs here had none)
@@ -118,9 +116,8 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'base_impostor')
     latency_ms = 1e3 * (t_break - _start(inj, t_break))
-    log_measurement(f'foreign TwistStamped on {topic} ({mode})', latency_ms,
-                    created_to_break_ms=1e3 * (t_break - inj.created))
-    assert latency_ms < 100.0, latency_ms
+    assert_latency(f'foreign TwistStamped on {topic} ({mode})', latency_ms, nonnegative=False,
+                   created_to_break_ms=1e3 * (t_break - inj.created))
     if refused is not None:             # (the run may have ended before the call)
         assert not refused.success and 'foreign_publisher' in refused.message, \
             refused.message
@@ -146,9 +143,8 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'break_clearer')
     latency_ms = 1e3 * (t_break - _start(inj, t_break))
-    log_measurement('foreign Bool false on /safety/break', latency_ms,
-                    created_to_break_ms=1e3 * (t_break - inj.created))
-    assert latency_ms < 100.0, latency_ms
+    assert_latency('foreign Bool false on /safety/break', latency_ms, nonnegative=False,
+                   created_to_break_ms=1e3 * (t_break - inj.created))
     # the plant did not take the intruder's word: the procedure ended in the break (when
     # the plant's own participant discovered the intruder first, it stopped on its own;
     # discovery order between processes is DDS's, so either may come first)

@@ -238,6 +238,9 @@ def test_ament_index_resolves_the_install(workspace):
         sorted(p.name for p in CONFIG.glob('*.yaml'))
     for p in CONFIG.glob('*.yaml'):
         assert (share / 'config' / p.name).read_text() == p.read_text()
+    overlays = sorted(CONFIG.glob('overlays/*.yaml'))
+    assert overlays and [(share / 'config' / 'overlays' / p.name).read_text()
+                         for p in overlays] == [p.read_text() for p in overlays]
     assert (share / 'launch' / 'bringup.launch.py').read_text() == \
         (PKG_SRC / 'launch' / 'bringup.launch.py').read_text()
     lib = prefix / 'lib' / PACKAGE

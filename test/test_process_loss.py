@@ -22,15 +22,14 @@ import time
 
 import pytest
 
-from test_faults import Graph, _stop_graphs, deploying, log_measurement  # noqa: F401
+from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import ROOT, override
 from trust_helpers import COMMANDS, Watcher, wait_started
 
 pytestmark = pytest.mark.timeout(300)
 # the fault under test is a process loss: a node stalled by this loaded machine must not
 # be taken for a lost one first (node_silence stays below heartbeat_timeout: table rule)
-PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n'
-           '      heartbeat_timeout: 1.0\n')
+PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n')
 SETTLE_S = 0.5          # after a kill: what was in flight has arrived
 
 
@@ -87,10 +86,9 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     assert reason.startswith('plant_lost') and 'plant_simulator' in reason, reason
     assert 'plant_simulator' in g.summary['lost_nodes'], g.summary['lost_nodes']
     latency_ms = 0.0 if last is None else 1e3 * (last - t_kill)
-    log_measurement(f'kill -9 plant_simulator ({mode})', latency_ms,
-                    commands_after_kill=after, reason=reason.split(':')[0])
     # the controllers stopped commanding: nothing arrived later than 100 ms after the kill
-    assert latency_ms < 100.0, (latency_ms, after)
+    assert_latency(f'kill -9 plant_simulator ({mode})', latency_ms,
+                   commands_after_kill=after, reason=reason.split(':')[0])
 
 
 # realtime: not yet passing on this machine (the plant stalled or broke on its own in
@@ -146,6 +144,5 @@ def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mod
     t_plant = float(report['tick']) * 0.001 if not realtime else None
     if t_plant is not None:
         assert newest * 1e-9 >= min(1.5, t_plant - 1.0), (newest * 1e-9, t_plant)
-    log_measurement(f'kill -9 bringup.py ({mode})', latency_ms, repaired=repaired,
-                    messages_in_bag=rosbags_count)
-    assert latency_ms < 100.0, (latency_ms, report)
+    assert_latency(f'kill -9 bringup.py ({mode})', latency_ms, repaired=repaired,
+                   messages_in_bag=rosbags_count, report=report)

@@ -219,12 +219,19 @@ class Collector:
         while not self.stop:
             self.executor.spin_once(timeout_sec=0.05)
 
-    def lifecycle(self, node: str, what: str, timeout: float = 60.0):
+    def lifecycle(self, node: str, what: str, timeout: float = 60.0, attempt_s: float = 5.0):
         """Call /node/get_state ('get') or /node/change_state (a transition label) through
         the standard lifecycle services, as `ros2 lifecycle` does; returns the state label
-        (get) or whether the transition succeeded."""
+        (get) or whether the transition succeeded.
+
+        A response can be lost when the call goes out before the server's response writer
+        has matched this client's reader (wait_for_service sees only the request side; a CI
+        run here waited 60 s for one): an unanswered call is asked again after attempt_s,
+        a transition by asking the state it leads to (it may have been made)."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState, GetState
+        goal = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+                'cleanup': 'unconfigured', 'shutdown': 'finalized'}
         if what == 'get':
             client = self.node.create_client(GetState, f'/{node}/get_state')
             request = GetState.Request()
@@ -233,12 +240,20 @@ class Collector:
             request = ChangeState.Request()
             request.transition.id = getattr(Transition, f'TRANSITION_{what.upper()}')
         assert client.wait_for_service(timeout_sec=timeout), f'/{node}: no lifecycle service'
-        future = client.call_async(request)
         deadline = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        result = future.result()
-        return result.current_state.label if what == 'get' else result.success
+        while time.monotonic() < deadline:
+            future = client.call_async(request)
+            answered = time.monotonic() + attempt_s
+            while not future.done() and time.monotonic() < min(answered, deadline):
+                time.sleep(0.01)
+            if future.done() and future.result() is not None:
+                result = future.result()
+                return result.current_state.label if what == 'get' else result.success
+            client.remove_pending_request(future)
+            if what != 'get' and self.lifecycle(node, 'get', deadline - time.monotonic(),
+                                                attempt_s) == goal[what]:
+                return True             # made; only its answer was lost
+        raise AssertionError(f'/{node}: no answer to {what!r} within {timeout:g} s')
 
     def close(self):
         self.stop = True

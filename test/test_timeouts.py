@@ -41,3 +41,13 @@ def test_a_stall_recovery_within_half_the_heartbeat_is_taken(tmp_path):
     v = load_scenario([R3A, _layer(tmp_path, '    lockstep:\n      stall_recovery: 0.5\n')
                        ]).values
     assert v['lockstep.stall_recovery'] == 0.5
+
+
+def test_the_loaded_machine_overlay_only_lengthens_the_hung_node_watchdog():
+    """config/overlays/loaded_machine.yaml (layered by the test suite over its graph runs):
+    the hung-node watchdog 3 s, in order with the stall recovery, nothing else changed."""
+    overlay = R3A.parent / 'overlays' / 'loaded_machine.yaml'
+    base, loaded = load_scenario([R3A]).values, load_scenario([R3A, overlay]).values
+    assert loaded['supervisor.heartbeat_timeout'] == 3.0
+    assert 2 * loaded['lockstep.stall_recovery'] <= loaded['supervisor.heartbeat_timeout']
+    assert {k for k in base if base[k] != loaded[k]} == {'supervisor.heartbeat_timeout'}

@@ -11,6 +11,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 # build installs them to share/coil_deploy/config. A copy of them inside the package
 # (share dir) is what `ros2 run ... --params-file $(ros2 pkg prefix ...)` users find.
 CONFIG = sorted(glob(os.path.join(HERE, '..', '..', 'config', '*.yaml')))
+OVERLAYS = sorted(glob(os.path.join(HERE, '..', '..', 'config', 'overlays', '*.yaml')))
 LAUNCH = sorted(glob(os.path.join(HERE, 'launch', '*.launch.py')))
 
 NODES = ['plant_simulator', 'joint_controller', 'base_controller', 'growth_estimator',
@@ -25,6 +26,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', [os.path.relpath(p, HERE) for p in CONFIG]),
+        ('share/' + PACKAGE + '/config/overlays', [os.path.relpath(p, HERE) for p in OVERLAYS]),
         ('share/' + PACKAGE + '/launch', [os.path.relpath(p, HERE) for p in LAUNCH]),
     ],
     install_requires=['setuptools'],

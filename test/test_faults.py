@@ -468,6 +468,9 @@ def test_reset_is_refused_while_the_stream_is_silent_and_accepted_after(tmp_path
         g.fail('no break')
     assert p.wait(lambda: p.break_reasons, 5.0)
     assert p.break_reasons[0].startswith('sensor_stale') and FBG in p.break_reasons[0]
+    # the probe's /clock can trail the latched break (a CI run: clock 3.402 s when the
+    # break of 3.6 s was seen): call once its clock has reached the break
+    assert p.wait(lambda: p.clock >= start + 0.1, 10.0), p.clock
     before = p.clock
     refused = p.reset()
     after_call = p.clock

@@ -86,3 +86,51 @@ def test_consecutive_domain_claims_never_reuse_the_last_id():
     mine = claim_domain_id(42)                   # a user's id is kept as given
     release_domain_id(mine)
     assert mine == 42
+
+
+class _SlowRecorder:
+    """A recorder whose reader hands over queued samples with pauses (a loaded machine)."""
+
+    def __init__(self, topic: str, arrivals: list[float]) -> None:
+        import threading
+        import time
+        self.counts, self.duplicates = {topic: 0, '/clock': 0}, 0
+
+        def feed():
+            for pause in arrivals:
+                time.sleep(pause)
+                self.counts[topic] += 1
+        self.thread = threading.Thread(target=feed, daemon=True)
+        self.thread.start()
+
+
+def _flush(recorder, published: dict, realtime: bool, timeout: float = 5.0) -> float:
+    import time
+    from types import SimpleNamespace
+    from coil_deploy.app.orchestration import GraphRun
+    run = SimpleNamespace(recorder=recorder, realtime=realtime,
+                          published_messages=lambda: {'total': published})
+    t0 = time.monotonic()
+    GraphRun._flush_recorder(run, timeout=timeout)
+    return time.monotonic() - t0
+
+
+def test_lockstep_recorder_is_flushed_to_what_the_nodes_published():
+    # 3 samples still queued, the last after a 0.6 s pause: a 0.3 s lull is not the end
+    rec = _SlowRecorder('/fbg/joint_states', [0.05, 0.05, 0.6])
+    waited = _flush(rec, {'/fbg/joint_states': 3, '/parameter_events': 9}, realtime=False)
+    assert rec.counts['/fbg/joint_states'] == 3, (rec.counts, waited)
+    assert waited < 4.0                       # done once all arrived, not at the deadline
+
+
+def test_flush_gives_up_after_a_long_lull_when_samples_never_come():
+    rec = _SlowRecorder('/fbg/joint_states', [0.05])
+    waited = _flush(rec, {'/fbg/joint_states': 5}, realtime=False, timeout=3.0)
+    assert rec.counts['/fbg/joint_states'] == 1 and 0.3 <= waited < 3.0, waited
+
+
+def test_realtime_recorder_is_flushed_until_a_short_lull():
+    # best-effort readers: what was published need not arrive; a 0.3 s lull ends it
+    rec = _SlowRecorder('/fbg/joint_states', [0.05, 0.6])
+    waited = _flush(rec, {'/fbg/joint_states': 2}, realtime=True)
+    assert rec.counts['/fbg/joint_states'] == 1 and waited < 0.6, (rec.counts, waited)

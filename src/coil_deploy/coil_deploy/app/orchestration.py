@@ -23,6 +23,10 @@ from coil_deploy.core.safety.writers import gid_hex, gid_key
 
 CONNECT_TIMEOUT_S = 60.0
 SETTLE_S = 1.0
+# at the end: how long the recorder may take to write what the nodes delivered to it
+RECORDER_FLUSH_S = 10.0
+# ... and the lull after which nothing more is coming (lockstep; realtime: 0.3 s)
+RECORDER_LULL_S = 1.0
 
 
 _domain_locks: dict[int, object] = {}
@@ -439,16 +443,7 @@ class GraphRun:
         codes = self._stop_processes()
         self.exit_codes = codes
         if self.recorder is not None:
-            # Each node waited for the recorder's acknowledgements before exiting; what was
-            # acknowledged may still be queued in the recorder's reader: write it all.
-            quiet_since, last, deadline = time.monotonic(), -1, time.monotonic() + 5.0
-            while time.monotonic() < deadline:
-                total = sum(self.recorder.counts.values()) + self.recorder.duplicates
-                if total != last:
-                    quiet_since, last = time.monotonic(), total
-                elif time.monotonic() - quiet_since > 0.3:
-                    break
-                time.sleep(0.02)
+            self._flush_recorder()
             self.recorder.close()
         if self.executor is not None:
             self._stop_spin = True
@@ -457,6 +452,29 @@ class GraphRun:
         if self.context is not None:
             import rclpy
             rclpy.try_shutdown(context=self.context)
+
+    def _flush_recorder(self, timeout: float = RECORDER_FLUSH_S) -> None:
+        """Each node waited for the recorder's acknowledgements before exiting; what was
+        acknowledged may still be queued in the recorder's reader: write it all. In
+        lockstep every recorded topic is reliable, so the recorder waits until it holds
+        what the nodes say they published (their last log line); a 0.3 s lull was taken
+        for the end before, and a loaded CI run closed the bag 62 samples short of the
+        plant's last ticks. Realtime (best-effort readers) and nodes that did not report:
+        until nothing has come for 0.3 s."""
+        rec = self.recorder
+        expected = {} if self.realtime else {
+            t: n for t, n in self.published_messages().get('total', {}).items()
+            if t in rec.counts}
+        quiet_since, last, deadline = time.monotonic(), -1, time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if expected and all(rec.counts.get(t, 0) >= n for t, n in expected.items()):
+                return
+            total = sum(rec.counts.values()) + rec.duplicates
+            if total != last:
+                quiet_since, last = time.monotonic(), total
+            elif time.monotonic() - quiet_since > (RECORDER_LULL_S if expected else 0.3):
+                return                  # nothing more is coming
+            time.sleep(0.02)
 
     # -- summary -------------------------------------------------------------------------
     def published_messages(self) -> dict:

@@ -103,6 +103,8 @@ class Probe:
         self.clock = -1.0
         self.breaks: list[tuple[float, bool]] = []        # (wall time, value)
         self.fbg_arrivals: list[tuple[float, float]] = []  # (wall time, stamp)
+        self._fbg_by_stamp: dict[float, tuple] = {}
+        self.twin_first_arrival: float | None = None      # wall time (see _on_fbg)
         self.latest: dict[str, tuple[float, tuple]] = {}   # topic: (stamp, positions)
         n = self.node
         n.create_subscription(Clock, '/clock', self._on_clock, qos('clock'))
@@ -139,9 +141,18 @@ class Probe:
         self.breaks.append((time.time(), bool(msg.data)))
 
     def _on_fbg(self, msg) -> None:
+        now = time.time()
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        self.fbg_arrivals.append((time.time(), stamp))
+        self.fbg_arrivals.append((now, stamp))
         self.latest[FBG] = (stamp, tuple(msg.position))
+        # a second sample of one stamp with other angles: a republisher's copy reached a
+        # reader of the graph (this one); when the first did is what an intruder's
+        # detection latency counts from (test_foreign_writer)
+        first = self._fbg_by_stamp.setdefault(stamp, tuple(msg.position))
+        if first != tuple(msg.position) and self.twin_first_arrival is None:
+            self.twin_first_arrival = now
+        if len(self._fbg_by_stamp) > 4000:
+            self._fbg_by_stamp.clear()
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:

@@ -70,20 +70,36 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     try:
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
-    finally:
         time.sleep(0.3)
+        arrived = g.probe.twin_first_arrival
+        # present until the graph has ended: a participant that learns its name late (DDS
+        # discovery, above) can still name it (a run whose republisher left 0.3 s after the
+        # break had it named by GID only)
+        code = g.finish()
+    finally:
         rep.close()
-    code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, FBG, 'fbg_republisher')
     # from its first message or, when the break came first, from its appearance (its
     # publisher matched a reader: DDS discovery before that is not the graph's)
     # it never sent: the break came on its appearance (then only created_to_break is
     # measured: it includes DDS discovery, 35 to 475 ms here)
-    start = _start(rep, t_break)
+    # Counted from the first of its messages that reached a reader of the graph (the
+    # probe's: a stamp seen twice with other angles), else from its first message. Its
+    # writer matching the nodes' readers is not enough: a node's reader takes nothing from
+    # a writer it has not matched yet, and DDS discovery is not symmetric: a CI run's
+    # republisher sent 550 messages over 1.9 s (119 here over 1.3 s, with every reader
+    # matched on its side) before the supervisor's participant learnt of its writer
+    # (Fast DDS repairs a lost discovery message at its next heartbeat, up to 3 s later);
+    # the supervisor broke as soon as it had ("appeared (nothing sent yet)")
+    start = arrived if arrived is not None else _start(rep, t_break)
     latency_ms = 1e3 * (t_break - start) if rep.first_sent is not None else 0.0
     assert_latency(f'2 mrad FBG republisher ({mode})', latency_ms, nonnegative=False,
-                   sent=rep.sent, from_elsewhere_in_bag=g.summary[
+                   sent=rep.sent, sent_matched=rep.sent_matched,
+                   first_arrival_to_break_ms=None if arrived is None else 1e3 * (t_break
+                                                                                - arrived),
+                   first_sent_to_break_ms=1e3 * (t_break - (rep.first_sent or t_break)),
+                   from_elsewhere_in_bag=g.summary[
                        'messages_from_elsewhere'].get(FBG, 0),
                    created_to_break_ms=1e3 * (t_break - rep.created))
     # (not asserted: that its messages are in the bag. The recorder records every writer

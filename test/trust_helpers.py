@@ -57,13 +57,16 @@ class OutsideNode:
 
 class Republisher(OutsideNode):
     """The issue's intruder: republishes each genuine FBG sample with dq1 + 2 mrad, same
-    stamp. ``created``: when its publisher was made; ``first_sent``: its first message."""
+    stamp. ``created``: when its publisher was made; ``first_sent``: its first message;
+    ``first_sent_matched``: its first message sent while matched with every reader of the
+    topic in its graph (before that DDS discovery is under way: a reader it has not matched
+    receives nothing from it)."""
 
     def __init__(self, domain: int, name: str = 'fbg_republisher', offset: float = 0.002):
         super().__init__(domain, name)
         from sensor_msgs.msg import JointState
         from coil_deploy.ros.qos import topic_qos
-        self.offset, self.sent, self.first_sent = offset, 0, None
+        self.offset, self.sent, self.first_sent, self.first_sent_matched = offset, 0, None, None
         self.sent_matched = 0
         self._done: set = set()
         self.created = time.time()
@@ -81,6 +84,8 @@ class Republisher(OutsideNode):
         # sent while matched with every reader of the topic in the graph (the recorder's
         # among them): only those are sure to be in the bag (a volatile topic)
         matched = self.pub.get_subscription_count() >= max(3, self.node.count_subscribers(FBG))
+        if matched and self.first_sent_matched is None:
+            self.first_sent_matched = time.time()
         self.pub.publish(msg)
         self.sent += 1
         self.sent_matched += matched

@@ -46,6 +46,8 @@ def bringup(out: Path, scenarios, domain: int | None = None, *extra: str,
     env.pop('ROS_DOMAIN_ID', None)
     if domain is not None:
         env['ROS_DOMAIN_ID'] = str(domain)
+    from shm_hygiene import clean_stale_segments
+    clean_stale_segments()          # (what an earlier test's kill left: shm_hygiene.py)
     argv = [sys.executable, str(BRINGUP), '--out', str(out)]
     for s in on_loaded_machine(scenarios):
         argv += ['--scenario', str(s)]

@@ -33,6 +33,7 @@ import pytest
 from coil_deploy.bag.reader import read_bag
 from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, on_loaded_machine, override
+from shm_hygiene import clean_stale_segments
 
 pytestmark = pytest.mark.timeout(300)
 H = 0.002                                   # control period of the scenarios here (500 Hz)
@@ -211,6 +212,9 @@ class Graph:
         self.domain = claim_domain_id()
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        # a process an earlier test killed may have left Fast DDS's shared memory in a
+        # state that hangs every new participant (test/shm_hygiene.py)
+        clean_stale_segments()
         argv = [sys.executable, str(BRINGUP), '--out', str(self.out), '--no-report',
                 '--timeout', str(timeout)]
         for f in on_loaded_machine(files):

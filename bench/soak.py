@@ -17,7 +17,9 @@ unexpected break. Writes OUT/results.json (every run: outcome, break reason, wal
 the bystander's joins, those wholly inside the run, the first ERROR of the logs and the
 bystander's last join / subscribe / leave before it) and prints a table; OUT/runs/<run>/ keeps
 each run's logs, summary.json and bystander.json (the bag only for unexpected breaks, or
-with --keep-bags). Exit 0 when there was no unexpected break, 1 otherwise, 2 bad option.
+with --keep-bags). Each completed realtime run's control quality is checked (F_e(T)
+within 1 % of F*, max |Delta_w| <= 0.5 mm for t >= base start + 1 s). Exit 0 when there was
+no unexpected break and no quality miss, 1 otherwise, 2 bad option.
 
 When a run starts is not visible from outside (bringup is silent on a pipe), hence the
 repeated joins; a join counts as inside the run when the first and last sensor samples it
@@ -283,6 +285,7 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
                                 and not brk)
     if brk and record['outcome'] == 'completed':
         record['reason'] = f"{brk.get('reason')} (after the end: outcome completed)"
+    record['quality'] = control_quality(summary, run['kind'])
     record['load_average_1min'] = [record.pop('load_before'), round(os.getloadavg()[0], 2)]
     # the bystander: what it received, and where in the run it was there
     try:
@@ -335,6 +338,24 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
     return record
 
 
+# Control quality of a completed realtime R4-A run (issue 12 item 6): F_e at the end within
+# 1 % of F*, and the base within 0.5 mm of the centre line from 1 s after it started moving
+QUALITY_FORCE_PCT = 1.0
+QUALITY_DELTA_W_M = 0.5e-3
+
+
+def control_quality(summary: dict, kind: str) -> dict | None:
+    """For a completed realtime run: F_e(T) error [% of F*], max |Delta_w| for t >=
+    base start + 1 s [m], and whether both meet their limits; None otherwise."""
+    force, dw = summary.get('force') or {}, summary.get('delta_w') or {}
+    if kind != 'realtime' or summary.get('outcome') != 'completed' or 'final_N' not in force:
+        return None
+    err = 100.0 * abs(force['final_N'] - force['f_star_N']) / abs(force['f_star_N'])
+    dmax = dw.get('max_abs_after_start_plus_1s_m')
+    return {'force_error_pct': round(err, 4), 'max_abs_delta_w_m': dmax,
+            'ok': err <= QUALITY_FORCE_PCT and dmax is not None and dmax <= QUALITY_DELTA_W_M}
+
+
 def table(records: list[dict]) -> str:
     rows = [('group', 'runs', 'completed', 'unexpected', 'runs w/ join inside', 'joins inside',
              'wall median s')]
@@ -376,6 +397,9 @@ def main(argv=None) -> int:
               f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']}: {r['bystander_visits']} "
               f"joins ({r['visits_inside_run']} inside the run), {r['bystander_messages']} msgs"
               + (f"; UNEXPECTED: {r['reason']}" if r['unexpected'] else '')
+              + (f"; F_e(T) {r['quality']['force_error_pct']:.2f} % off F*, max |dw| "
+                 f"{1e3 * (r['quality']['max_abs_delta_w_m'] or float('nan')):.3f} mm"
+                 + ('' if r['quality']['ok'] else ' QUALITY MISSED') if r.get('quality') else '')
               + (f" [{r['first_error_after']['s']:.3f} s after bystander "
                  f"{r['first_error_after']['event']}]" if r.get('first_error_after') else ''),
               flush=True)
@@ -386,9 +410,11 @@ def main(argv=None) -> int:
     print(table(records))
     for reason, n in res['unexpected_reasons'].items():
         print(f'unexpected ({n}x): {reason}')
-    print(f"{res['runs']} runs, {res['unexpected_breaks']} unexpected breaks; "
+    quality = res['realtime_quality']
+    print(f"{res['runs']} runs, {res['unexpected_breaks']} unexpected breaks; realtime control "
+          f"quality missed in {len(quality['missed'])} of {quality['checked']} completed runs; "
           f"{out / 'results.json'}")
-    return 0 if res['unexpected_breaks'] == 0 and not skipped else 1
+    return 0 if res['unexpected_breaks'] == 0 and not quality['missed'] and not skipped else 1
 
 
 def results(args, records, skipped, t0) -> dict:
@@ -402,6 +428,11 @@ def results(args, records, skipped, t0) -> dict:
             # the reason up to its first ':' (the rule), with the full texts per run below
             'unexpected_reasons': dict(Counter(str(r['reason']).split(':')[0]
                                                for r in unexpected)),
+            # completed realtime runs whose control missed F_e within 1 % or |Delta_w| <= 0.5 mm
+            'realtime_quality': {
+                'checked': sum(r.get('quality') is not None for r in records),
+                'missed': [r['name'] for r in records
+                           if r.get('quality') is not None and not r['quality']['ok']]},
             'runs_with_a_join_inside': sum(r['joined_mid_run'] for r in records),
             'joins_inside_runs': sum(r['visits_inside_run'] for r in records),
             'bystander_heard_nothing': [r['name'] for r in records

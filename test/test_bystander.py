@@ -90,10 +90,11 @@ def test_bystander_mid_run_lockstep(tmp_path):
     assert summary['messages_lost'] == {} and summary['messages_from_elsewhere'] == {}
 
 
-# Realtime: not in the suite yet. On this 2-core machine a realtime R4-A graph without
-# RT priority runs at p50 latency of ~200 ms (measured 2026-12-15, load 2.5) and ends with a
-# bend_limit or storage_rise break with or without a bystander, so a bystander's harm cannot
-# be told apart; see issue 12's closing note. `make soak SOAK_REALTIME=N` runs it.
+# Realtime: not in the suite. On this 2-core VM a realtime R4-A graph breaks on its own in
+# about half the runs even with --rt-priority 50 (sensor_stale: the FBG stream reaching the
+# supervisor stalls 100-300 ms while the plant publishes on time; traced 2026-12-19, README
+# "Realtime on this VM"), so a bystander's harm cannot be told apart in one run.
+# `make soak SOAK_REALTIME=N` runs it, N times.
 
 
 @pytest.mark.parametrize('argv, fragment', [
@@ -119,3 +120,21 @@ def test_soak_refuses_bad_options(argv, fragment):
     proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'soak.py'), *argv],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2 and fragment in proc.stderr, (proc.returncode, proc.stderr)
+
+
+def test_soak_checks_the_control_quality_of_completed_realtime_runs():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location('soak', ROOT / 'bench' / 'soak.py')
+    soak = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(soak)
+
+    def summary(final, dw, outcome='completed'):
+        return {'outcome': outcome, 'force': {'final_N': final, 'f_star_N': -0.1},
+                'delta_w': {'max_abs_after_start_plus_1s_m': dw}}
+    good = soak.control_quality(summary(-0.0995, 4.1e-4), 'realtime')
+    assert good['ok'] and abs(good['force_error_pct'] - 0.5) < 1e-9
+    assert not soak.control_quality(summary(-0.1012, 4.1e-4), 'realtime')['ok']   # 1.2 %
+    assert not soak.control_quality(summary(-0.1005, 5.48e-4), 'realtime')['ok']  # 0.548 mm
+    assert not soak.control_quality(summary(-0.1, None), 'realtime')['ok']
+    assert soak.control_quality(summary(-0.1, 1e-4, 'break'), 'realtime') is None
+    assert soak.control_quality(summary(-0.1, 1e-4), 'lockstep') is None

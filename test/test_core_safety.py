@@ -108,6 +108,30 @@ def test_a_resent_sample_is_harmless_a_flood_is_a_burst(values):
     assert code(st.sample(1.000, (0.2, 0.5))) == 'sensor_burst'
 
 
+def test_resends_a_stall_recovery_apart_are_never_a_burst(values):
+    # the lockstep plant re-sends a stalled tick every lockstep.stall_recovery (0.25 s) as
+    # long as the stall lasts; each copy after more than the burst window opens a new one
+    st = stream(values)
+    window = st.limits.burst_window
+    assert window == values['supervisor.burst_window'] < values['lockstep.stall_recovery']
+    st.sample(1.000, (0.2, 0.5), received=100.0)
+    for i in range(1, 20):
+        assert st.sample(1.000, (0.2, 0.5), received=100.0 + 0.25 * i) is None
+    # copies within the window still add up: a flood 20 us apart breaks at the 4th
+    t = 200.0
+    for _ in range(MAX_REPEATS):
+        t += 2e-5
+        assert st.sample(1.000, (0.2, 0.5), received=t) is None
+    reason = st.sample(1.000, (0.2, 0.5), received=t + 2e-5)
+    assert code(reason) == 'sensor_burst' and 'within 100 ms' in reason
+    # and copies just inside the window count together
+    st = stream(values)
+    st.sample(2.000, (0.2, 0.5), received=0.0)
+    for i in range(1, MAX_REPEATS + 1):
+        assert st.sample(2.000, (0.2, 0.5), received=0.9 * window * i / MAX_REPEATS) is None
+    assert code(st.sample(2.000, (0.2, 0.5), received=0.95 * window)) == 'sensor_burst'
+
+
 def test_samples_faster_than_the_rate_are_a_burst(values):
     st = stream(values)                     # 500 Hz: samples at least 1 ms apart
     st.sample(1.000, (0.2, 0.5))
@@ -280,3 +304,14 @@ def test_reset_only_when_every_condition_is_clear(values):
     assert not ok and 'force_limit' in text                      # another cause remains
     ok, text = sup.reset(inp._replace(t=1.202), now=1.202)
     assert ok and not sup.state.broken, text
+
+
+def test_a_late_watch_puts_off_one_staleness_verdict_only():
+    from coil_deploy.core.safety.sensor_checks import WatchStall
+    gate = WatchStall(0.05)
+    assert gate.may_judge(0.000) and gate.may_judge(0.005)      # on time: judge
+    assert not gate.may_judge(0.111)                           # 106 ms late: its own stall
+    assert gate.may_judge(0.116)                               # the next pass judges
+    # a process that is late on every pass cannot put the verdict off for good
+    assert [gate.may_judge(t) for t in (0.3, 0.5, 0.7, 0.9)] == [False, True, False, True]
+    assert gate.deferred == 3

@@ -113,9 +113,15 @@ def test_invalid_scenario_refused_before_start(tmp_path, text, fragment):
 
 
 def test_realtime_mode_runs_and_measures_latency(tmp_path):
-    """Wall-clock mode: commands held between arrivals; the plant measures latency."""
+    """Wall-clock mode: commands held between arrivals; the plant measures latency.
+
+    With SCHED_FIFO 50, as the README asks for realtime on a 2-core machine: at normal
+    priority a fresh-clone CI run (2026-12-19) completed with a loop so late that the force
+    had only reached -0.072 N by 1.5 s (normal priority is tested in
+    test_realtime_priority.py: the run goes on)."""
     files = [R3A, duration_file(tmp_path, 1.5)]
-    proc = bringup(tmp_path / 'run', files, None, '--no-report', '--realtime')
+    proc = bringup(tmp_path / 'run', files, None, '--no-report', '--realtime',
+                   '--rt-priority', '50')
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mode'] == 'realtime'
     # On this 2-core machine realtime latency depends on load (tens of ms); a lagging loop
@@ -134,3 +140,4 @@ def test_realtime_mode_runs_and_measures_latency(tmp_path):
     assert lat['commands'] > 50                   # one torque per FBG sample answered
     assert 0.0 < lat['latency_p50_ms'] <= lat['latency_p99_ms']
     assert 0.0 <= lat['late_tick_fraction'] <= 1.0
+

@@ -197,7 +197,7 @@ class WriterGuard:
         self._handle(self.ids.activate(now))
         missing = {t: i.missing for t, i in self.ids.inputs.items() if i.missing}
         self.node.get_logger().info(
-            'writer identity active: ' + ', '.join(
+            f'writer identity active ({1e3 * (time.monotonic() - now):.1f} ms): ' + ', '.join(
                 f'{t} <- {len(i.pinned)} pinned' for t, i in sorted(self.ids.inputs.items()))
             + (f'; missing at activation: {missing}' if missing else ''))
 

@@ -17,7 +17,9 @@ from typing import Sequence
 
 # A re-sent sample (same stamp, same values as one of the last RECENT samples: the plant
 # repeats a tick's samples when the lockstep stalls) is harmless; more copies than this of
-# one sample are a burst.
+# one sample within the stream's burst window (wall time) are a burst. The plant's re-sends
+# come lockstep.stall_recovery apart, longer than the window, so a long stall that needs
+# many of them (a reader that matched late) is not taken for a flood.
 MAX_REPEATS = 3
 RECENT = 8
 
@@ -34,6 +36,7 @@ class StreamLimits:
     max_jump: float                 # |value - previous| <= max_jump per sample
     min_interval: float             # s: consecutive stamps at least this far apart
     timeout: float                  # s: longest gap between samples
+    burst_window: float = math.inf  # s (wall): copies counted within this long of the first
 
 
 class SensorStream:
@@ -44,24 +47,31 @@ class SensorStream:
         self.stamp: float | None = None
         self.values: tuple[float, ...] | None = None
         self.arrival: float | None = None
-        self.recent: dict[tuple, int] = {}     # (stamp, values) of recent samples: copies
+        # (stamp, values) of recent samples: [copies in the current window, its start]
+        self.recent: dict[tuple, list] = {}
 
     def sample(self, stamp: float, values: Sequence[float],
-               arrival: float | None = None) -> str | None:
+               arrival: float | None = None, received: float | None = None) -> str | None:
         """Check one sample (stamp in s, values) and keep it; the reason it is implausible,
         or None. ``arrival``: receive time on the clock used by ``stale`` (wall time in
-        realtime), recorded for the staleness check."""
+        realtime), recorded for the staleness check. ``received``: wall time of receipt, for
+        the burst window (None: every copy counts, as in the in-process loop)."""
         lim, values = self.limits, tuple(values)
         key = (stamp, values)
-        if key in self.recent:                 # a copy of a recent sample, even if newer
-            self.recent[key] += 1              # ones arrived meanwhile: not stale, a re-send
-            if self.recent[key] > MAX_REPEATS:
+        copies = self.recent.get(key)
+        if copies is not None:                 # a copy of a recent sample, even if newer
+            if received is not None and copies[1] is not None and \
+                    received - copies[1] > lim.burst_window:
+                copies[0], copies[1] = 0, received     # a re-send after a pause: new window
+            copies[0] += 1                     # ones arrived meanwhile: not stale, a re-send
+            if copies[0] > MAX_REPEATS:
                 return (f'sensor_burst: {lim.topic} repeated the sample stamped '
-                        f'{stamp:.4f} s {self.recent[key]} times (more than {MAX_REPEATS})')
+                        f'{stamp:.4f} s {copies[0]} times within '
+                        f'{1e3 * lim.burst_window:.0f} ms (more than {MAX_REPEATS})')
             return None
         reason = None if self._plausible(stamp, values) else self._reason(stamp, values)
         self.stamp, self.values = stamp, values
-        self.recent[key] = 0
+        self.recent[key] = [0, received]
         while len(self.recent) > RECENT:
             del self.recent[next(iter(self.recent))]
         self.arrival = arrival if arrival is not None else stamp
@@ -143,9 +153,40 @@ def limits_from_values(values, topic: str) -> StreamLimits:
     v = values
     if topic == '/fbg/joint_states':
         return StreamLimits(topic, ('dq1', 'dq2'), math.pi, v['supervisor.max_bend_jump'],
-                            0.5 / v['sensors.fbg_rate'], v['supervisor.sensor_timeout'])
+                            0.5 / v['sensors.fbg_rate'], v['supervisor.sensor_timeout'],
+                            v['supervisor.burst_window'])
     if topic == '/fluoro/base_displacement':
         return StreamLimits(topic, ('w',), v['supervisor.max_base_displacement'],
                             v['supervisor.max_base_jump'], 0.5 / v['sensors.fluoro_rate'],
-                            v['supervisor.sensor_timeout'])
+                            v['supervisor.sensor_timeout'], v['supervisor.burst_window'])
     raise ValueError(f'no sensor limits for {topic}')
+
+
+class WatchStall:
+    """Whether a periodic staleness watch may judge now (realtime supervisor).
+
+    A watch pass that comes more than ``max_gap`` after the previous one means the
+    watching process itself did not run meanwhile (starved or busy in another callback):
+    the samples that arrived in that time are still queued, so the silence it would
+    measure is its own. That verdict is put off once; the next pass, after the queued
+    samples were taken, judges whatever it finds, so a real dropout is still caught one
+    pass later and a process that stalls every pass cannot put it off for good."""
+
+    def __init__(self, max_gap: float) -> None:
+        self.max_gap = max_gap
+        self.last: float | None = None
+        self.deferred = 0                   # verdicts put off (counted for the log)
+        self.late_by = 0.0                  # s since the previous pass, at the last one
+        self._just_deferred = False
+
+    def may_judge(self, now: float) -> bool:
+        self.late_by = 0.0 if self.last is None else now - self.last
+        late = self.late_by > self.max_gap
+        self.last = now
+        if late and not self._just_deferred:
+            self._just_deferred = True
+            self.deferred += 1
+            return False
+        self._just_deferred = False
+        return True
+

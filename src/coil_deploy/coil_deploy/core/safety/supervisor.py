@@ -244,12 +244,14 @@ class Supervisor:
         return self.state
 
     def sensor_sample(self, topic: str, stamp: float, values: Sequence[float], t: float,
-                      arrival: float | None = None) -> SupervisorState:
+                      arrival: float | None = None,
+                      received: float | None = None) -> SupervisorState:
         """Check one sensor sample on arrival (whoever published it); an implausible one
-        breaks at time ``t`` (the newest control time known)."""
+        breaks at time ``t`` (the newest control time known). ``received``: wall time of
+        receipt (the burst window)."""
         stream = self.streams.get(topic)
         if stream is not None:
-            reason = stream.sample(stamp, values, arrival)
+            reason = stream.sample(stamp, values, arrival, received)
             if reason:
                 self.force_break(t, reason)
         return self.state

@@ -29,7 +29,6 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
-from coil_deploy.core.safety.sensor_checks import MAX_REPEATS
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
 from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT,
                                          PlantStep)
@@ -44,6 +43,7 @@ from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
 from coil_deploy.ros.qos import qos, topic_qos
 from coil_deploy.ros.publications import repeating
 from coil_deploy.ros.runner import run_node
+from coil_deploy.ros.writers import guard_of
 from coil_deploy.contract.topics import (ARM_TICKS, FBG_JOINTS, LIVELINESS_GRACE_S,
                                 LIVELINESS_LEASE_S, RECORDER_PROGRESS)
 from coil_deploy.core.loop.schedule import Schedule
@@ -54,9 +54,6 @@ REALTIME_WARMUP_S = 0.5     # realtime: the longest warm-up before the 1 ms grid
 WARMUP_ANSWERS = 25         # ... ended by this many FBG samples in a row answered
 WARMUP_ANSWER_S = 0.002     # ... each within this time (one control period)
 SUPERVISOR = '/safety/status'
-# re-sends of one tick's samples while the lockstep stalls: fewer than the copies the
-# supervisor's sample checks take for a burst
-MAX_RESENDS = MAX_REPEATS - 1
 
 
 class PlantSimulator(ManagedNode):
@@ -485,19 +482,19 @@ class PlantSimulator(ManagedNode):
         last = getattr(self, '_last_progress', self.t_wall0)
         if time.monotonic() - last > self.stall_recovery:
             k = self.plant.tick
-            # at most MAX_RESENDS copies of a tick's samples: more would be a burst to the
-            # supervisor's sample checks (core/safety/sensor_checks.py MAX_REPEATS)
-            resends = self._resends.get(k, 0)
-            if resends >= MAX_RESENDS:
-                return
-            self._resends = {k: resends + 1}
+            # as long as the stall lasts (a reader that matched after the first copies went
+            # out gets none of them): the re-sends come stall_recovery apart, beyond the
+            # supervisor's burst window, so they never add up to a sensor_burst
+            # (core/safety/sensor_checks.py; the order is checked at load)
+            resends = self._resends.get(k, 0) + 1
+            self._resends = {k: resends}          # (the count of this tick only)
             missing = [n for n, s in (('torque', self.torque), ('wdot', self.wdot),
                                       ('injection', self.injection), ('status', self.status))
                        if s.get(k) is None]
             behind = (f', recorder at tick {self.recorded_tick}' if self.recorder_lag and
                       k - self.recorded_tick > self.recorder_lag else '')
             self.get_logger().warning(f'lockstep waiting at tick {k} for {missing}{behind}: '
-                                      'repeating its sensor samples and /clock')
+                                      f'repeating its sensor samples and /clock ({resends})')
             with repeating(self):
                 for topic, data in self._last_sent:
                     self.pub[topic].publish(data)
@@ -587,11 +584,16 @@ class PlantSimulator(ManagedNode):
         # each node cost tens of ms (first-call work, writer identity activation): on the
         # running grid that held commands back 30-60 ms and broke R4-A on bend_limit within
         # 0.1 s; counting the joint controller's answers alone, the supervisor was still
-        # activating when the grid started and broke on sensor_stale (measured)
+        # activating when the grid started and broke on sensor_stale (measured). The
+        # plant's own writer identity activation (on the first verdict) once took 81 ms
+        # of its executor thread after the grid had started (2026-12-19): the warm-up
+        # also lasts until that activation is done
         period = self.sched.fbg.period * self.sched.h         # the FBG sample period
+        identity = guard_of(self).ids
         t_warm = time.monotonic()
         answered = 0
-        while time.monotonic() - t_warm < REALTIME_WARMUP_S and answered < WARMUP_ANSWERS \
+        while time.monotonic() - t_warm < REALTIME_WARMUP_S and \
+                (answered < WARMUP_ANSWERS or not identity.active) \
                 and not self._rt_loop.stop.is_set():
             with self._rt_lock:
                 self._wall_ns0 = self.get_clock().now().nanoseconds

@@ -23,6 +23,7 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.ros.bond import BondWatch
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.safety.sensor_checks import WatchStall
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
@@ -77,6 +78,9 @@ class SafetySupervisorNode(ControlNode):
         # the watched nodes' process bonds (ros/bond.py), by watched topic
         self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
+        # realtime: a staleness verdict of a watch pass that ran more than half a sensor
+        # timeout late is put off once (core/safety/sensor_checks.py WatchStall)
+        self.watch_stall = WatchStall(0.5 * v['supervisor.sensor_timeout'])
         self.remote_foreign: dict[str, bool] = {}   # node -> it sees a foreign writer now
 
     def configure_endpoints(self) -> None:
@@ -120,8 +124,9 @@ class SafetySupervisorNode(ControlNode):
 
     def _check_sample(self, topic: str, ns: int, values) -> None:
         """Every sample, whoever sent it, is checked on arrival (core.sensor_checks)."""
+        now = time.monotonic()
         broke = self.step.sample(topic, ns * 1e-9, values, self._now_t(),
-                                 time.monotonic() if self.realtime else None)
+                                 now if self.realtime else None, now)
         if self.realtime and broke:
             self._publish_now()
 
@@ -145,6 +150,7 @@ class SafetySupervisorNode(ControlNode):
     def _realtime_watch(self) -> None:
         """Realtime: a sensor stream silent for longer than supervisor.sensor_timeout
         (wall time since its last sample arrived) breaks; so does a lost node."""
+        may_judge = self.watch_stall.may_judge(time.monotonic())
         fbg = self.core.streams.get('/fbg/joint_states')
         if fbg is None or fbg.stamp is None:
             return                          # not started
@@ -155,6 +161,15 @@ class SafetySupervisorNode(ControlNode):
         self._check_lost()
         if time.monotonic() - self._verdict_wall > 0.02:
             self._publish_now()             # no sample to answer: the verdict still goes out
+        if not may_judge:
+            # this 5 ms watch ran late: the supervisor's own process had not run, and the
+            # silence it would measure is its own (the samples are still queued here);
+            # the next pass judges
+            if self.watch_stall.deferred == 1:
+                self.get_logger().warning(
+                    'staleness verdict put off one pass: this process had not run for '
+                    f'{1e3 * self.watch_stall.late_by:.0f} ms (counted, not logged again)')
+            return
         was = self.core.state.broken
         self.core.stale(time.monotonic(), self._now_t(), 'wall time')
         if self.core.state.broken and not was:

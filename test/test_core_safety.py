@@ -17,7 +17,7 @@ from coil_deploy.core.model import dynamics as dyn
 from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.params.table import ScenarioError, load_scenario
-from coil_deploy.core.safety.sensor_checks import MAX_REPEATS, SensorStream, limits_from_values
+from coil_deploy.core.safety.sensor_checks import SensorStream, limits_from_values
 from coil_deploy.core.loop.simulation import NodeSet, run
 from coil_deploy.core.safety.storage import StorageMonitor, storage_options
 from coil_deploy.core.safety.supervisor import SupervisorInputs, command_out_of_range
@@ -94,7 +94,8 @@ def test_stamps_must_move_forward(values):
 def test_a_resent_sample_is_harmless_a_flood_is_a_burst(values):
     st = stream(values)
     st.sample(1.000, (0.2, 0.5))
-    for _ in range(MAX_REPEATS):
+    copies = st.limits.max_copies
+    for _ in range(copies):
         assert st.sample(1.000, (0.2, 0.5)) is None                  # stall recovery re-send
     assert code(st.sample(1.000, (0.2, 0.5))) == 'sensor_burst'
     # copies of a recent sample interleaved with newer real ones: still re-sends, a burst
@@ -103,33 +104,27 @@ def test_a_resent_sample_is_harmless_a_flood_is_a_burst(values):
     assert st.sample(1.002, (0.2, 0.5001)) is None
     assert st.sample(1.000, (0.2, 0.5)) is None                      # not 'stale_stamp'
     assert st.sample(1.004, (0.2, 0.5002)) is None
-    for _ in range(MAX_REPEATS - 1):
+    for _ in range(copies - 1):
         assert st.sample(1.000, (0.2, 0.5)) is None
     assert code(st.sample(1.000, (0.2, 0.5))) == 'sensor_burst'
 
 
-def test_resends_a_stall_recovery_apart_are_never_a_burst(values):
-    # the lockstep plant re-sends a stalled tick every lockstep.stall_recovery (0.25 s) as
-    # long as the stall lasts; each copy after more than the burst window opens a new one
-    st = stream(values)
-    window = st.limits.burst_window
-    assert window == values['supervisor.burst_window'] < values['lockstep.stall_recovery']
-    st.sample(1.000, (0.2, 0.5), received=100.0)
-    for i in range(1, 20):
-        assert st.sample(1.000, (0.2, 0.5), received=100.0 + 0.25 * i) is None
-    # copies within the window still add up: a flood 20 us apart breaks at the 4th
-    t = 200.0
-    for _ in range(MAX_REPEATS):
-        t += 2e-5
-        assert st.sample(1.000, (0.2, 0.5), received=t) is None
-    reason = st.sample(1.000, (0.2, 0.5), received=t + 2e-5)
-    assert code(reason) == 'sensor_burst' and 'within 100 ms' in reason
-    # and copies just inside the window count together
-    st = stream(values)
-    st.sample(2.000, (0.2, 0.5), received=0.0)
-    for i in range(1, MAX_REPEATS + 1):
-        assert st.sample(2.000, (0.2, 0.5), received=0.9 * window * i / MAX_REPEATS) is None
-    assert code(st.sample(2.000, (0.2, 0.5), received=0.95 * window)) == 'sensor_burst'
+@pytest.mark.parametrize('heartbeat, recovery, allowed', [
+    (1.0, 0.25, 4), (3.0, 0.25, 12), (0.5, 0.25, 2), (1.0, 0.3, 3)])
+def test_the_plants_resends_are_never_a_burst_one_more_is(values, heartbeat, recovery,
+                                                          allowed):
+    # the lockstep plant re-sends a stalled tick as often as stall_recovery fits into the
+    # heartbeat timeout; a delivery stall may hand them over all at once, plus a duplicate
+    from coil_deploy.core.safety.sensor_checks import resends_allowed
+    v = dict(values, **{'supervisor.heartbeat_timeout': heartbeat,
+                        'lockstep.stall_recovery': recovery})
+    assert resends_allowed(v) == allowed
+    st = SensorStream(limits_from_values(v, FBG))
+    st.sample(1.000, (0.2, 0.5))
+    for _ in range(allowed + 1):
+        assert st.sample(1.000, (0.2, 0.5)) is None
+    reason = st.sample(1.000, (0.2, 0.5))
+    assert code(reason) == 'sensor_burst' and f'more than {allowed + 1}' in reason
 
 
 def test_samples_faster_than_the_rate_are_a_burst(values):

@@ -22,7 +22,6 @@ def _layer(tmp_path: Path, text: str) -> Path:
 def test_the_reference_scenario_orders_its_timeouts():
     v = load_scenario([R3A]).values
     assert 2 * v['lockstep.stall_recovery'] <= v['supervisor.heartbeat_timeout']
-    assert v['supervisor.burst_window'] < v['lockstep.stall_recovery']
 
 
 @pytest.mark.parametrize('text, names', [
@@ -30,10 +29,6 @@ def test_the_reference_scenario_orders_its_timeouts():
                                                      'supervisor.heartbeat_timeout')),
     ('    supervisor:\n      heartbeat_timeout: 0.1\n', ('lockstep.stall_recovery',
                                                           'supervisor.heartbeat_timeout')),
-    ('    supervisor:\n      burst_window: 0.25\n', ('supervisor.burst_window',
-                                                     'lockstep.stall_recovery')),
-    ('    lockstep:\n      stall_recovery: 0.05\n', ('supervisor.burst_window',
-                                                     'lockstep.stall_recovery')),
 ])
 def test_timeouts_out_of_order_are_refused(tmp_path, text, names):
     with pytest.raises(ScenarioError) as err:

@@ -340,12 +340,11 @@ class SupervisorStep(Step):
         return need
 
     def sample(self, topic: str, stamp: float, values, t: float,
-               wall: float | None = None, received: float | None = None) -> bool:
+               wall: float | None = None) -> bool:
         """Check one sensor sample on arrival (whoever sent it); ``t``: the time a break
-        decided now is stamped with; ``wall``: arrival for staleness (realtime);
-        ``received``: wall time of receipt (burst window). Returns whether this broke."""
+        decided now is stamped with. Returns whether this sample broke."""
         was = self.supervisor.state.broken
-        self.supervisor.sensor_sample(topic, stamp, values, t, wall, received)
+        self.supervisor.sensor_sample(topic, stamp, values, t, wall)
         return self.supervisor.state.broken and not was
 
     def inputs_at(self, t: float, inputs: Mapping[str, Any], commanded: bool = True

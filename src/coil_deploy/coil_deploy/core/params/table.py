@@ -199,10 +199,6 @@ SPECS: tuple[ParamSpec, ...] = (
               '/fluoro/base_displacement has no sample for longer than this (sim time in '
               'lockstep, sim and wall time in realtime); must exceed each sensor period',
               's', low=1e-3, high=60.0, nodes=('safety_supervisor',)),
-    ParamSpec('supervisor.burst_window', 0.1, 'a sensor sample repeated more than 3 times '
-              'within this long (wall time) is a burst (sensor_burst); the lockstep plant '
-              're-sends a stalled tick lockstep.stall_recovery apart, so this must be shorter '
-              'than that', 's', low=1e-3, high=60.0, nodes=('safety_supervisor',)),
     ParamSpec('supervisor.max_bend_jump', 0.2, 'break when a measured bend changes by more '
               'than this between consecutive FBG samples', 'rad', low=1e-6, high=2 * PI,
               nodes=('safety_supervisor',)),
@@ -568,13 +564,6 @@ def check_consistency(scenario: Scenario) -> None:
                             f"'supervisor.heartbeat_timeout' = "
                             f"{v['supervisor.heartbeat_timeout']:g} s: a stalled message would "
                             'not be repeated twice before the watchdog breaks for it')
-    if 'lockstep.stall_recovery' in v and 'supervisor.burst_window' in v and \
-            v['supervisor.burst_window'] >= v['lockstep.stall_recovery']:
-        raise ScenarioError(f"parameter 'supervisor.burst_window' = "
-                            f"{v['supervisor.burst_window']:g} s is not shorter than "
-                            f"'lockstep.stall_recovery' = {v['lockstep.stall_recovery']:g} s: "
-                            "the plant's re-sends of a stalled tick would add up to a "
-                            'false sensor_burst')
     # the storage rule's noise allowance must cover the noise the plant's FBG has
     # (supervisor.storage_fbg_noise; the supervisor node does not see sensors.fbg_noise)
     if 'sensors.fbg_noise' in v and 'supervisor.storage_fbg_noise' in v and \

@@ -16,10 +16,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 # A re-sent sample (same stamp, same values as one of the last RECENT samples: the plant
-# repeats a tick's samples when the lockstep stalls) is harmless; more copies than this of
-# one sample within the stream's burst window (wall time) are a burst. The plant's re-sends
-# come lockstep.stall_recovery apart, longer than the window, so a long stall that needs
-# many of them (a reader that matched late) is not taken for a flood.
+# repeats a tick's samples when the lockstep stalls) is harmless; more copies of one sample
+# than the plant may re-send (resends_allowed, plus one for a duplicate on the way) are a
+# burst. MAX_REPEATS: the limit where no parameters say otherwise.
 MAX_REPEATS = 3
 RECENT = 8
 
@@ -36,7 +35,7 @@ class StreamLimits:
     max_jump: float                 # |value - previous| <= max_jump per sample
     min_interval: float             # s: consecutive stamps at least this far apart
     timeout: float                  # s: longest gap between samples
-    burst_window: float = math.inf  # s (wall): copies counted within this long of the first
+    max_copies: int = MAX_REPEATS   # copies of one sample beyond the first that are re-sends
 
 
 class SensorStream:
@@ -47,31 +46,25 @@ class SensorStream:
         self.stamp: float | None = None
         self.values: tuple[float, ...] | None = None
         self.arrival: float | None = None
-        # (stamp, values) of recent samples: [copies in the current window, its start]
-        self.recent: dict[tuple, list] = {}
+        self.recent: dict[tuple, int] = {}     # (stamp, values) of recent samples: copies
 
     def sample(self, stamp: float, values: Sequence[float],
-               arrival: float | None = None, received: float | None = None) -> str | None:
+               arrival: float | None = None) -> str | None:
         """Check one sample (stamp in s, values) and keep it; the reason it is implausible,
         or None. ``arrival``: receive time on the clock used by ``stale`` (wall time in
-        realtime), recorded for the staleness check. ``received``: wall time of receipt, for
-        the burst window (None: every copy counts, as in the in-process loop)."""
+        realtime), recorded for the staleness check."""
         lim, values = self.limits, tuple(values)
         key = (stamp, values)
-        copies = self.recent.get(key)
-        if copies is not None:                 # a copy of a recent sample, even if newer
-            if received is not None and copies[1] is not None and \
-                    received - copies[1] > lim.burst_window:
-                copies[0], copies[1] = 0, received     # a re-send after a pause: new window
-            copies[0] += 1                     # ones arrived meanwhile: not stale, a re-send
-            if copies[0] > MAX_REPEATS:
+        if key in self.recent:                 # a copy of a recent sample, even if newer
+            self.recent[key] += 1              # ones arrived meanwhile: not stale, a re-send
+            if self.recent[key] > lim.max_copies:
                 return (f'sensor_burst: {lim.topic} repeated the sample stamped '
-                        f'{stamp:.4f} s {copies[0]} times within '
-                        f'{1e3 * lim.burst_window:.0f} ms (more than {MAX_REPEATS})')
+                        f'{stamp:.4f} s {self.recent[key]} times (more than '
+                        f'{lim.max_copies})')
             return None
         reason = None if self._plausible(stamp, values) else self._reason(stamp, values)
         self.stamp, self.values = stamp, values
-        self.recent[key] = [0, received]
+        self.recent[key] = 0
         while len(self.recent) > RECENT:
             del self.recent[next(iter(self.recent))]
         self.arrival = arrival if arrival is not None else stamp
@@ -148,17 +141,28 @@ class SensorStream:
         return None
 
 
+def resends_allowed(values) -> int:
+    """How often the lockstep plant may re-send one stalled tick's samples: as often as
+    lockstep.stall_recovery fits into supervisor.heartbeat_timeout (a stall longer than
+    that is the watchdog's), at least 2 (2 x stall_recovery <= heartbeat_timeout is checked
+    at load). Copies are counted, not timed: a delivery stall hands the supervisor several
+    re-sends at once (seen in a soak: 4 copies within 100 ms of each other)."""
+    return max(2, int(values['supervisor.heartbeat_timeout'] / values['lockstep.stall_recovery']
+                      + 1e-9))
+
+
 def limits_from_values(values, topic: str) -> StreamLimits:
     """The limits of /fbg/joint_states or /fluoro/base_displacement from the parameters."""
     v = values
+    copies = resends_allowed(v) + 1        # (+1: a duplicate on the way is no burst)
     if topic == '/fbg/joint_states':
         return StreamLimits(topic, ('dq1', 'dq2'), math.pi, v['supervisor.max_bend_jump'],
                             0.5 / v['sensors.fbg_rate'], v['supervisor.sensor_timeout'],
-                            v['supervisor.burst_window'])
+                            copies)
     if topic == '/fluoro/base_displacement':
         return StreamLimits(topic, ('w',), v['supervisor.max_base_displacement'],
                             v['supervisor.max_base_jump'], 0.5 / v['sensors.fluoro_rate'],
-                            v['supervisor.sensor_timeout'], v['supervisor.burst_window'])
+                            v['supervisor.sensor_timeout'], copies)
     raise ValueError(f'no sensor limits for {topic}')
 
 

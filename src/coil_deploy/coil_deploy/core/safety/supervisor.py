@@ -244,14 +244,12 @@ class Supervisor:
         return self.state
 
     def sensor_sample(self, topic: str, stamp: float, values: Sequence[float], t: float,
-                      arrival: float | None = None,
-                      received: float | None = None) -> SupervisorState:
+                      arrival: float | None = None) -> SupervisorState:
         """Check one sensor sample on arrival (whoever published it); an implausible one
-        breaks at time ``t`` (the newest control time known). ``received``: wall time of
-        receipt (the burst window)."""
+        breaks at time ``t`` (the newest control time known)."""
         stream = self.streams.get(topic)
         if stream is not None:
-            reason = stream.sample(stamp, values, arrival, received)
+            reason = stream.sample(stamp, values, arrival)
             if reason:
                 self.force_break(t, reason)
         return self.state

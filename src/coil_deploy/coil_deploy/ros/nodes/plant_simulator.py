@@ -30,6 +30,7 @@ from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
 from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.safety.sensor_checks import resends_allowed
 from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT,
                                          PlantStep)
 from coil_deploy.bag.encoders import encode
@@ -106,6 +107,7 @@ class PlantSimulator(ManagedNode):
         self._t_tick = time.perf_counter()
         self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
         self.stall_recovery = v['lockstep.stall_recovery']
+        self.max_resends = resends_allowed(v)   # re-sends of one stalled tick
         self._wait_tick, self._wait_wall = -1, 0.0
         self.deadman_reason = ''
         self.get_logger().info(f'constructed ({"realtime" if self.realtime else "lockstep"}), '
@@ -482,11 +484,14 @@ class PlantSimulator(ManagedNode):
         last = getattr(self, '_last_progress', self.t_wall0)
         if time.monotonic() - last > self.stall_recovery:
             k = self.plant.tick
-            # as long as the stall lasts (a reader that matched after the first copies went
-            # out gets none of them): the re-sends come stall_recovery apart, beyond the
-            # supervisor's burst window, so they never add up to a sensor_burst
-            # (core/safety/sensor_checks.py; the order is checked at load)
-            resends = self._resends.get(k, 0) + 1
+            # as long as a heartbeat timeout (a reader that matched after the first copies
+            # went out gets none of them; with two re-sends only, a CI graph hung at tick 0),
+            # and no more: the supervisor takes more copies for a sensor_burst
+            # (core/safety/sensor_checks.py resends_allowed)
+            resends = self._resends.get(k, 0)
+            if resends >= self.max_resends:
+                return
+            resends += 1
             self._resends = {k: resends}          # (the count of this tick only)
             missing = [n for n, s in (('torque', self.torque), ('wdot', self.wdot),
                                       ('injection', self.injection), ('status', self.status))

@@ -124,9 +124,8 @@ class SafetySupervisorNode(ControlNode):
 
     def _check_sample(self, topic: str, ns: int, values) -> None:
         """Every sample, whoever sent it, is checked on arrival (core.sensor_checks)."""
-        now = time.monotonic()
         broke = self.step.sample(topic, ns * 1e-9, values, self._now_t(),
-                                 now if self.realtime else None, now)
+                                 time.monotonic() if self.realtime else None)
         if self.realtime and broke:
             self._publish_now()
 

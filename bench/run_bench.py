@@ -32,6 +32,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'bench'))
 
+from coil_deploy.analysis.metrics import force_error    # noqa: E402  (F_e(T) vs F*)
+
 
 def core_factors(scenario: Path) -> dict:
     from coil_deploy.core.plant import kernel
@@ -84,14 +86,6 @@ GRAPH_CONFIGS = (           # (label, bringup arguments)
     ('composed (all six in one container)', ('--composed', 'all')),
     ('composed (plant apart)', ('--composed', 'plant-apart')),
 )
-
-
-def force_error(summary: dict) -> float | None:
-    """|F_e(T) - F*| / |F*| of a run (T: the end of the procedure)."""
-    f = summary.get('force') or {}
-    if f.get('final_N') is None or not f.get('f_star_N'):
-        return None
-    return abs(abs(f['final_N']) - abs(f['f_star_N'])) / abs(f['f_star_N'])
 
 
 def graph_matrix(scenario: Path) -> tuple[dict, list[dict]]:

@@ -347,11 +347,12 @@ QUALITY_DELTA_W_M = 0.5e-3
 def control_quality(summary: dict, kind: str) -> dict | None:
     """For a completed realtime run: F_e(T) error [% of F*], max |Delta_w| for t >=
     base start + 1 s [m], and whether both meet their limits; None otherwise."""
-    force, dw = summary.get('force') or {}, summary.get('delta_w') or {}
-    if kind != 'realtime' or summary.get('outcome') != 'completed' or 'final_N' not in force:
+    from coil_deploy.analysis.metrics import force_error
+    error = force_error(summary)
+    if kind != 'realtime' or summary.get('outcome') != 'completed' or error is None:
         return None
-    err = 100.0 * abs(force['final_N'] - force['f_star_N']) / abs(force['f_star_N'])
-    dmax = dw.get('max_abs_after_start_plus_1s_m')
+    err = 100.0 * error
+    dmax = (summary.get('delta_w') or {}).get('max_abs_after_start_plus_1s_m')
     return {'force_error_pct': round(err, 4), 'max_abs_delta_w_m': dmax,
             'ok': err <= QUALITY_FORCE_PCT and dmax is not None and dmax <= QUALITY_DELTA_W_M}
 

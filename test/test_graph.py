@@ -140,4 +140,3 @@ def test_realtime_mode_runs_and_measures_latency(tmp_path):
     assert lat['commands'] > 50                   # one torque per FBG sample answered
     assert 0.0 < lat['latency_p50_ms'] <= lat['latency_p99_ms']
     assert 0.0 <= lat['late_tick_fraction'] <= 1.0
-

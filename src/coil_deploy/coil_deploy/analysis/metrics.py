@@ -111,6 +111,14 @@ def summarise(*, scenario: str, mode: str, completed: bool, break_time: float | 
     return out
 
 
+def force_error(summary: dict) -> float | None:
+    """|F_e(T) - F*| / |F*| of a summary (T: the end of the procedure); None without one."""
+    f = summary.get('force') or {}
+    if f.get('final_N') is None or not f.get('f_star_N'):
+        return None
+    return abs(f['final_N'] - f['f_star_N']) / abs(f['f_star_N'])
+
+
 def write_summary(summary: dict, path: str | Path) -> None:
     Path(path).write_text(json.dumps(summary, indent=2, default=_jsonable) + '\n')
 

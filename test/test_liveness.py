@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost, output_overdue
 
 GRACE, SILENCE = 0.02, 0.06
 T = '/coil/growth'
@@ -74,3 +74,13 @@ def test_a_writer_never_seen_alive_cannot_be_lost():
                                              (1.0, 2.0, False), (1.0, 2.0001, True)])
 def test_heartbeat_without_leases(last, now, lost):
     assert heartbeat_lost(last, now, 1.0) is lost
+
+
+@pytest.mark.parametrize('delivered, waited, overdue', [
+    (True, 0.9, False), (True, 1.1, True),       # a stream that has spoken: the heartbeat
+    (False, 1.1, False), (False, 9.9, False),    # a first message: the longer timeout
+    (False, 10.1, True),                         # a graph that never gets going breaks
+])
+def test_an_output_is_overdue_after_its_timeout(delivered, waited, overdue):
+    assert output_overdue(delivered, waited, heartbeat_timeout=1.0,
+                          first_output_timeout=10.0) is overdue

@@ -51,3 +51,11 @@ def test_the_loaded_machine_overlay_only_lengthens_the_hung_node_watchdog():
     assert loaded['supervisor.heartbeat_timeout'] == 3.0
     assert 2 * loaded['lockstep.stall_recovery'] <= loaded['supervisor.heartbeat_timeout']
     assert {k for k in base if base[k] != loaded[k]} == {'supervisor.heartbeat_timeout'}
+
+
+def test_a_first_output_timeout_below_the_heartbeat_is_refused(tmp_path):
+    text = '    supervisor:\n      first_output_timeout: 0.5\n'
+    with pytest.raises(ScenarioError) as err:
+        load_scenario([R3A, _layer(tmp_path, text)])
+    assert 'supervisor.first_output_timeout' in str(err.value)
+    assert 'supervisor.heartbeat_timeout' in str(err.value)

@@ -237,6 +237,12 @@ class GraphRun:
             out += [f'{n} subscribing {topic}' for n in sorted(want_subs - have_subs)]
         if not m.start_client.service_is_ready():
             out.append('plant_simulator serving /plant/start')
+        if self.record and not out:
+            # the recorder's own readers (its graph can show a writer it has not matched:
+            # a tick-0 sample sent meanwhile would be missing from the bag)
+            from coil_deploy.ros.inputs import unmatched_readers
+            out += [f'recorder reading {u}' for u in unmatched_readers(
+                self.recorder, self.recorder.subscriptions_by_topic, wired=False)]
         return out
 
     def _connected(self) -> bool:

@@ -78,9 +78,42 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     def callback(data, _inner=trusted):
         if guard.admit(topic):
             _inner(data)
-    node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
-                             topic_qos(topic, getattr(node, 'realtime', False)),
-                             raw=True, **kwargs)
+    sub = node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
+                                   topic_qos(topic, getattr(node, 'realtime', False)),
+                                   raw=True, **kwargs)
+    # activation waits until these readers have matched their writers (ros/managed.py)
+    node.__dict__.setdefault('input_subscriptions', {})[topic] = sub
+
+
+def unmatched_readers(node: Node, subscriptions: dict, wired: bool = True) -> list[str]:
+    """The inputs among ``subscriptions`` (topic -> Subscription) whose reader has not yet
+    matched every writer it should hear, readable; [] when all have.
+
+    DDS discovery is not symmetric: the orchestrator's graph (and the writer's side) can
+    show a pair matched while the reader has not matched the writer yet, and a volatile
+    sample sent meanwhile is lost for it (a lockstep graph hung at tick 0 that way, CI
+    2026-12-19). So the count is the reader's own (Subscription.get_publisher_count).
+    It should hear the wiring's writers of the topic whose node is on the domain (a node
+    run alone, with no plant, waits for none) and any other writer its graph shows with a
+    QoS it can match (a bag replayer). ``wired`` False: only the writers its graph shows (the recorder, whose
+    graph the orchestrator has checked against the wiring for the time mode)."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    from coil_deploy.contract.sros2_policy import edges
+    table = edges()
+    present = {name for name, _ in node.get_node_names_and_namespaces()}
+    out = []
+    for topic, sub in subscriptions.items():
+        names = [n for n in table.get(topic, ((), ()))[0] if n in present] if wired else []
+        # (a writer whose QoS the reader cannot match, a bystander's, is not waited for)
+        shown = [i for i in node.get_publishers_info_by_topic(topic)
+                 if qos_check_compatible(i.qos_profile, sub.qos_profile)[0]
+                 != QoSCompatibility.ERROR]
+        want = max(len(names), len(shown))
+        have = sub.get_publisher_count()
+        if have < want:
+            out.append(f'{topic} ({have} of {want} writers matched'
+                       + (f': {", ".join(names)}' if names else '') + ')')
+    return out
 
 
 def joint_values(data: bytes, names: tuple[str, ...], field: int = 2) -> tuple[int, tuple]:

@@ -4,9 +4,17 @@ start), then configured (publishers, subscriptions, services, timers), then acti
 (they publish and compute), by the orchestrator in order, plant last (app/orchestration.py),
 or by hand through the standard lifecycle services (`ros2 lifecycle set /NODE configure`,
 then `activate`). Nothing is published before activation.
+
+Activation waits (lifecycle.match_timeout, wall time) until each input's reader has
+matched its writers (ros.inputs.unmatched_readers): the first lockstep samples are
+volatile, and one sent before its reader matched is lost for that reader. A node whose
+readers stay unmatched refuses activation, naming them, and stays inactive (a retry can
+activate it).
 """
 
 from __future__ import annotations
+
+import time
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -17,6 +25,7 @@ from coil_deploy.core.errors import ScenarioError
 from coil_deploy.ros.log_cache import warm_caller_lookup
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+MATCH_POLL_S = 0.005         # the matched counts are DDS's own: polling needs no spinning
 
 
 class ManagedNode(LifecycleNode):
@@ -57,6 +66,23 @@ class ManagedNode(LifecycleNode):
         return SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        from coil_deploy.ros.inputs import unmatched_readers
+        timeout = float(getattr(self, 'values', {}).get('lifecycle.match_timeout', 10.0))
+        readers = getattr(self, 'input_subscriptions', {})
+        t0 = time.monotonic()
+        left = unmatched_readers(self, readers)
+        while left and time.monotonic() - t0 < timeout:
+            time.sleep(MATCH_POLL_S)
+            left = unmatched_readers(self, readers)
+        if left:
+            self.get_logger().error(
+                f"activate refused: after lifecycle.match_timeout = {timeout:g} s these "
+                f"inputs' readers have not matched their writers: {'; '.join(left)}")
+            return FAILURE
+        waited = time.monotonic() - t0
+        if waited > 0.05:
+            self.get_logger().info(f'activation waited {waited * 1e3:.0f} ms for its '
+                                   'readers to match their writers')
         self.active = True
         self.activated()
         warm_caller_lookup()            # a first log line in a callback costs 0.5 s cold

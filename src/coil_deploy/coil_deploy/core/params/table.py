@@ -177,6 +177,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "every input of this node, besides the wiring's writers (a bag replayer "
               "feeding a node run alone: launch_scripts/replay.py publishes as bag_replay); "
               'empty: the wiring only', kind='string'),
+    ParamSpec('lifecycle.match_timeout', 10.0, 'activation waits this long (wall time) '
+              "until each input's reader has matched the writers it should hear (the "
+              "wiring's, where their node is on the domain, and any other the graph shows); "
+              'after it, activation is refused naming the input. Below the orchestrator\'s '
+              'start-up timeout (60 s)', 's', low=0.1, high=50.0),
     ParamSpec('lockstep.stall_recovery', 0.25, 'lockstep: a node (or the plant) that has '
               'waited this long (wall time) for an input repeats its newest outputs, in case '
               'a reader missed them; must be at most half of supervisor.heartbeat_timeout, so '
@@ -188,6 +193,11 @@ SPECS: tuple[ParamSpec, ...] = (
               'injection and base motion on its own when the supervisor is silent twice this '
               'long (dead-man switch)', 's', low=0.01, high=60.0,
               nodes=('safety_supervisor', 'plant_simulator')),
+    ParamSpec('supervisor.first_output_timeout', 10.0, 'lockstep: break (heartbeat_lost) '
+              'when a node output the supervisor needs has never arrived this long (wall '
+              'time) after the sensors of its tick: a graph that never gets going (a first '
+              'message is slow at start-up, so longer than supervisor.heartbeat_timeout)', 's',
+              low=0.01, high=60.0, nodes=('safety_supervisor',)),
     ParamSpec('supervisor.node_silence', 0.06, 'lockstep: a node whose output writer lost '
               'its liveliness lease is lost once nothing has come from it for this long (or '
               'the loss has lasted it); 0.06 s breaks within 100 ms of its last message, a '
@@ -557,6 +567,13 @@ def check_consistency(scenario: Scenario) -> None:
                             'delivered cannot be told stale')
     # Timeouts in order (README "Timeouts"): a recovery fires before the watchdog that
     # would break for the same cause
+    if 'supervisor.first_output_timeout' in v and 'supervisor.heartbeat_timeout' in v and \
+            v['supervisor.first_output_timeout'] < v['supervisor.heartbeat_timeout']:
+        raise ScenarioError(f"parameter 'supervisor.first_output_timeout' = "
+                            f"{v['supervisor.first_output_timeout']:g} s is less than "
+                            f"'supervisor.heartbeat_timeout' = "
+                            f"{v['supervisor.heartbeat_timeout']:g} s: a node's first output "
+                            f"must be given at least as long as any later one")
     if 'lockstep.stall_recovery' in v and 'supervisor.heartbeat_timeout' in v and \
             2.0 * v['lockstep.stall_recovery'] > v['supervisor.heartbeat_timeout']:
         raise ScenarioError(f"parameter 'lockstep.stall_recovery' = "

@@ -84,3 +84,12 @@ class LivenessPolicy:
 def heartbeat_lost(last_arrival: float | None, now: float, timeout: float) -> bool:
     """Without leases: a writer that has delivered and then been silent beyond ``timeout``."""
     return last_arrival is not None and now - last_arrival > timeout
+
+
+def output_overdue(delivered_before: bool, waited: float, heartbeat_timeout: float,
+                   first_output_timeout: float) -> bool:
+    """Lockstep: an output awaited for ``waited`` s is overdue (its node hung) after
+    ``heartbeat_timeout`` if its stream has delivered before, after the longer
+    ``first_output_timeout`` if not (a first message is slow at start-up; a graph that
+    never gets going breaks with a reason instead of waiting for good)."""
+    return waited > (heartbeat_timeout if delivered_before else first_output_timeout)

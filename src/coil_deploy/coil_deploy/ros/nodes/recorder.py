@@ -65,11 +65,13 @@ class Recorder(Node):
         self.closed = False
         self.progress = self.create_publisher(Header, RECORDER_PROGRESS.name,
                                               qos(RECORDER_PROGRESS.role))
+        self.subscriptions_by_topic = {}
         for topic in topics:
             # realtime: best effort, never back-pressuring a writer (module docstring)
             profile = recorder_qos(topic.role, self.realtime)
-            self.create_subscription(message_class(topic.type), topic.name,
-                                     self._writer_for(topic.name), profile, raw=True)
+            self.subscriptions_by_topic[topic.name] = self.create_subscription(
+                message_class(topic.type), topic.name, self._writer_for(topic.name), profile,
+                raw=True)
 
     def _writer_for(self, name: str):
         is_clock = name == '/clock'

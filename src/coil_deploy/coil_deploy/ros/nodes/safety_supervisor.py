@@ -22,7 +22,7 @@ from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.ros.bond import BondWatch
-from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost, output_overdue
 from coil_deploy.core.safety.sensor_checks import WatchStall
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
@@ -70,6 +70,7 @@ class SafetySupervisorNode(ControlNode):
                        WDOT: ('wdot', self.wdot), INJECTION: ('injection', self.injection),
                        FORCE_ESTIMATE: ('force_estimate', self.force)}
         self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        self.first_output_timeout = v['supervisor.first_output_timeout']
         self._sensors_wall = None
         self._sensors_tick = -1
         self._verdict_wall = time.monotonic()
@@ -287,9 +288,9 @@ class SafetySupervisorNode(ControlNode):
         if not sensors_in:
             # The plant is stuck on the tick before (a command of it never came)
             waited = time.monotonic() - self._verdict_wall
-            missing = [m for m in self._lost_candidates(k)
+            missing = [m for m in self._lost_candidates(k, waited)
                        if not m.startswith(('fbg@', 'fluoro@'))]
-            if missing and waited > self.heartbeat_timeout:
+            if missing:
                 self._lost(k, missing, waited)
             self._sensors_wall = None
             return
@@ -297,8 +298,8 @@ class SafetySupervisorNode(ControlNode):
             self._sensors_wall, self._sensors_tick = time.monotonic(), k
             return
         waited = time.monotonic() - self._sensors_wall
-        missing = self._lost_candidates(k)
-        if missing and waited > self.heartbeat_timeout:
+        missing = self._lost_candidates(k, waited)
+        if missing:
             self._lost(k, missing, waited)
 
     def _lost(self, k: int, missing: list[str], waited: float | None,
@@ -334,12 +335,16 @@ class SafetySupervisorNode(ControlNode):
             how += f', {since * 1e3:.0f} ms after its last message'
         return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'
 
-    def _lost_candidates(self, k: int) -> list[str]:
-        """Missing inputs of tick k from streams that have delivered before: a node that
-        has not yet spoken (start-up, a slow first message) is not 'lost'."""
+    def _lost_candidates(self, k: int, waited: float | None = None) -> list[str]:
+        """Missing inputs of tick k from streams that have delivered before; with
+        ``waited`` (s the tick has waited), those overdue (core.safety.liveness
+        output_overdue: a stream that has never delivered only after
+        supervisor.first_output_timeout)."""
         return [f'{name}@{tick}' for name, store, tick in self.requirements(k)
                 if tick is not None and store.get(tick) is None
-                and store.latest_tick is not None]
+                and (store.latest_tick is not None if waited is None else output_overdue(
+                    store.latest_tick is not None, waited, self.heartbeat_timeout,
+                    self.first_output_timeout))]
 
     def compute(self, k: int, ns: int) -> list:
         s, prev = self.sched, self.sched.previous(k)

@@ -1,0 +1,138 @@
+"""Managed start-up (ros/managed.py): activation waits until each input's reader has matched
+its writers from the reader's own side (ros.inputs.unmatched_readers), refuses after
+lifecycle.match_timeout naming the input, and a node alone waits for nobody.
+
+A reader that never matches is made here with a writer of incompatible QoS (best effort
+against the reliable reader): the graph shows the writer, DDS never pairs them, as with a
+reader whose discovery lags (the tick-0 hang of CI 2026-12-19)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from coil_deploy.app.orchestration import claim_domain_id
+from coil_deploy.ros.inputs import subscribe, unmatched_readers
+from coil_deploy.ros.managed import ManagedNode
+from coil_deploy.ros.qos import topic_qos
+
+FBG = '/fbg/joint_states'
+
+
+class Listener(ManagedNode):
+    """The smallest managed node with one input (named as the FBG's wired reader)."""
+
+    def __init__(self, context, match_timeout: float) -> None:
+        super().__init__('joint_controller', context=context)
+        self.values = {'lifecycle.match_timeout': match_timeout}
+        self.errors: list[str] = []
+
+    def configure_endpoints(self) -> None:
+        subscribe(self, FBG, lambda data: None)
+
+
+@pytest.fixture
+def context():
+    import rclpy
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=claim_domain_id())
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _until(cond, timeout: float = 10.0) -> bool:
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _state(node) -> str:
+    return node._state_machine.current_state[1]
+
+
+def test_a_node_alone_activates_at_once(context):
+    node = Listener(context, match_timeout=5.0)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert unmatched_readers(node, node.input_subscriptions) == []
+        t0 = time.monotonic()
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert time.monotonic() - t0 < 1.0 and node.active
+    finally:
+        node.destroy_node()
+
+
+def test_activation_waits_for_the_reader_side_and_refuses_after_the_timeout(context):
+    import rclpy
+    node = Listener(context, match_timeout=0.5)
+    plant = rclpy.create_node('plant_simulator', context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        never = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        bad = plant.create_publisher(JointState, FBG, never)
+        # the graph shows the plant's writer, the reader never matches it
+        assert _until(lambda: node.count_publishers(FBG) == 1)
+        left = unmatched_readers(node, node.input_subscriptions)
+        assert left == [f'{FBG} (0 of 1 writers matched: plant_simulator)']
+        t0 = time.monotonic()
+        assert node.trigger_activate() != TransitionCallbackReturn.SUCCESS
+        took = time.monotonic() - t0
+        assert 0.5 <= took < 5.0, took
+        assert not node.active and _state(node) == 'inactive'       # a retry can activate
+        # a writer the reader does match: the retry activates
+        plant.destroy_publisher(bad)
+        plant.create_publisher(JointState, FBG, topic_qos(FBG))
+        assert _until(lambda: node.input_subscriptions[FBG].get_publisher_count() == 1)
+        assert unmatched_readers(node, node.input_subscriptions) == []
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert node.active and _state(node) == 'active'
+    finally:
+        plant.destroy_node()
+        node.destroy_node()
+
+
+def test_a_wired_writer_whose_node_is_on_the_domain_is_waited_for(context):
+    """The plant's node is there but its writer not shown yet (the graph lags): the reader
+    still waits for it (one wiring writer of /fbg/joint_states)."""
+    import rclpy
+    node = Listener(context, match_timeout=1.0)
+    plant = rclpy.create_node('plant_simulator', context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert _until(lambda: 'plant_simulator' in node.get_node_names())
+        assert node.count_publishers(FBG) == 0
+        assert unmatched_readers(node, node.input_subscriptions) == [
+            f'{FBG} (0 of 1 writers matched: plant_simulator)']
+    finally:
+        plant.destroy_node()
+        node.destroy_node()
+
+
+def test_a_bystander_writer_the_reader_cannot_match_is_not_waited_for(context):
+    """A foreign writer of incompatible QoS (not in the wiring) must not hold start-up
+    back; a compatible one is waited for (it will be judged by writer identity)."""
+    import rclpy
+    node = Listener(context, match_timeout=1.0)
+    other = rclpy.create_node('bystander', context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        other.create_publisher(JointState, FBG,
+                               QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        assert _until(lambda: node.count_publishers(FBG) == 1)
+        assert unmatched_readers(node, node.input_subscriptions) == []
+        other.create_publisher(JointState, FBG, topic_qos(FBG))
+        assert _until(lambda: node.count_publishers(FBG) == 2)
+        assert _until(lambda: unmatched_readers(node, node.input_subscriptions) == [])
+        assert node.input_subscriptions[FBG].get_publisher_count() == 1
+    finally:
+        other.destroy_node()
+        node.destroy_node()

@@ -83,6 +83,8 @@ def main(argv=None) -> int:
     from coil_deploy.contract.topics import BY_NAME
     from coil_deploy.ros.nodes.recorder import message_class
     from coil_deploy.contract.topics import BY_NAME, CLOCK
+    from coil_deploy.ros.qos import use_dds_profiles
+    use_dds_profiles()
     rclpy.init()
     node = rclpy.create_node('bag_replay')
     topics = sorted({t for _, t, _ in messages})

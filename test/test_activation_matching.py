@@ -1,6 +1,7 @@
 """Managed start-up (ros/managed.py): activation waits until each input's reader has matched
 its writers from the reader's own side (ros.inputs.unmatched_readers), refuses after
-lifecycle.match_timeout naming the input, and a node alone waits for nobody.
+lifecycle.match_timeout naming the input; in the graph (lifecycle.await_writers 'wiring')
+it waits for every writer the wiring names, a node run alone ('present') for nobody.
 
 A reader that never matches is made here with a writer of incompatible QoS (best effort
 against the reliable reader): the graph shows the writer, DDS never pairs them, as with a
@@ -27,9 +28,10 @@ FBG = '/fbg/joint_states'
 class Listener(ManagedNode):
     """The smallest managed node with one input (named as the FBG's wired reader)."""
 
-    def __init__(self, context, match_timeout: float) -> None:
+    def __init__(self, context, match_timeout: float, expect: str = 'present') -> None:
         super().__init__('joint_controller', context=context)
-        self.values = {'lifecycle.match_timeout': match_timeout}
+        self.values = {'lifecycle.match_timeout': match_timeout,
+                       'lifecycle.await_writers': expect}
         self.errors: list[str] = []
 
     def configure_endpoints(self) -> None:
@@ -63,7 +65,7 @@ def test_a_node_alone_activates_at_once(context):
     node = Listener(context, match_timeout=5.0)
     try:
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert unmatched_readers(node, node.input_subscriptions) == []
+        assert unmatched_readers(node, node.input_subscriptions, 'present') == []
         t0 = time.monotonic()
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         assert time.monotonic() - t0 < 1.0 and node.active
@@ -81,7 +83,7 @@ def test_activation_waits_for_the_reader_side_and_refuses_after_the_timeout(cont
         bad = plant.create_publisher(JointState, FBG, never)
         # the graph shows the plant's writer, the reader never matches it
         assert _until(lambda: node.count_publishers(FBG) == 1)
-        left = unmatched_readers(node, node.input_subscriptions)
+        left = unmatched_readers(node, node.input_subscriptions, 'present')
         assert left == [f'{FBG} (0 of 1 writers matched: plant_simulator)']
         t0 = time.monotonic()
         assert node.trigger_activate() != TransitionCallbackReturn.SUCCESS
@@ -92,7 +94,7 @@ def test_activation_waits_for_the_reader_side_and_refuses_after_the_timeout(cont
         plant.destroy_publisher(bad)
         plant.create_publisher(JointState, FBG, topic_qos(FBG))
         assert _until(lambda: node.input_subscriptions[FBG].get_publisher_count() == 1)
-        assert unmatched_readers(node, node.input_subscriptions) == []
+        assert unmatched_readers(node, node.input_subscriptions, 'present') == []
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         assert node.active and _state(node) == 'active'
     finally:
@@ -110,7 +112,7 @@ def test_a_wired_writer_whose_node_is_on_the_domain_is_waited_for(context):
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert _until(lambda: 'plant_simulator' in node.get_node_names())
         assert node.count_publishers(FBG) == 0
-        assert unmatched_readers(node, node.input_subscriptions) == [
+        assert unmatched_readers(node, node.input_subscriptions, 'present') == [
             f'{FBG} (0 of 1 writers matched: plant_simulator)']
     finally:
         plant.destroy_node()
@@ -128,11 +130,37 @@ def test_a_bystander_writer_the_reader_cannot_match_is_not_waited_for(context):
         other.create_publisher(JointState, FBG,
                                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         assert _until(lambda: node.count_publishers(FBG) == 1)
-        assert unmatched_readers(node, node.input_subscriptions) == []
+        assert unmatched_readers(node, node.input_subscriptions, 'present') == []
         other.create_publisher(JointState, FBG, topic_qos(FBG))
         assert _until(lambda: node.count_publishers(FBG) == 2)
-        assert _until(lambda: unmatched_readers(node, node.input_subscriptions) == [])
+        assert _until(lambda: unmatched_readers(node, node.input_subscriptions, 'present') == [])
         assert node.input_subscriptions[FBG].get_publisher_count() == 1
     finally:
         other.destroy_node()
+        node.destroy_node()
+
+
+def test_in_the_graph_a_wired_writer_is_awaited_even_before_its_node_is_seen(context):
+    """'wiring' (the default, the graph): the plant's FBG writer is awaited although this
+    node's graph shows neither it nor its node (a graph lagging behind DDS, measured: a
+    base controller activated before its graph showed the plant, then waited 10 s for a
+    tick-0 sample sent before its reader matched); refused with the way out named."""
+    import rclpy
+    node = Listener(context, match_timeout=0.3, expect='wiring')
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert unmatched_readers(node, node.input_subscriptions, 'wiring') == [
+            f'{FBG} (0 of 1 writers matched: plant_simulator)']
+        logged = []
+        node.get_logger().error = logged.append         # what the refusal says
+        assert node.trigger_activate() != TransitionCallbackReturn.SUCCESS
+        assert not node.active
+        assert len(logged) == 1 and FBG in logged[0] and 'plant_simulator' in logged[0]
+        assert 'lifecycle.await_writers:=present' in logged[0]
+        plant = rclpy.create_node('plant_simulator', context=context)
+        plant.create_publisher(JointState, FBG, topic_qos(FBG))
+        assert _until(lambda: node.input_subscriptions[FBG].get_publisher_count() == 1)
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        plant.destroy_node()
+    finally:
         node.destroy_node()

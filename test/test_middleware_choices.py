@@ -134,3 +134,56 @@ def test_realtime_recorder_is_flushed_until_a_short_lull():
     rec = _SlowRecorder('/fbg/joint_states', [0.05, 0.6])
     waited = _flush(rec, {'/fbg/joint_states': 2}, realtime=True)
     assert rec.counts['/fbg/joint_states'] == 1 and waited < 0.6, (rec.counts, waited)
+
+
+# -- Fast DDS profiles (ros/fastdds_profiles.xml, ros/qos.py use_dds_profiles) --------------
+_MAKE_NODE = ('import rclpy; rclpy.init(domain_id=int(__import__("sys").argv[1])); '
+              'n = rclpy.create_node("probe"); n.destroy_node(); rclpy.shutdown()')
+
+
+def _fast_dds_errors(profiles: str) -> str:
+    import os
+    import subprocess
+    from coil_deploy.app.orchestration import claim_domain_id
+    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=profiles,
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([sys.executable, '-c', _MAKE_NODE, str(claim_domain_id())],
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    # (Fast DDS logs to stdout)
+    return '\n'.join(line for line in (proc.stdout + proc.stderr).splitlines()
+                     if 'XMLPARSER' in line)
+
+
+def test_the_packaged_profiles_set_a_50ms_reliable_heartbeat(monkeypatch):
+    import xml.etree.ElementTree as ET
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, use_dds_profiles
+    monkeypatch.delenv(DDS_PROFILES_ENV, raising=False)
+    path = use_dds_profiles()
+    import os
+    assert os.environ[DDS_PROFILES_ENV] == path
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    writer = ET.parse(path).getroot().find('p:data_writer', ns)
+    assert writer.get('is_default_profile') == 'true'
+    period = writer.find('p:times/p:heartbeatPeriod', ns)
+    assert (int(period.find('p:sec', ns).text), int(period.find('p:nanosec', ns).text)) == \
+        (0, 50_000_000)
+
+
+def test_a_users_profiles_file_is_kept(monkeypatch, tmp_path):
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, use_dds_profiles
+    mine = tmp_path / 'mine.xml'
+    monkeypatch.setenv(DDS_PROFILES_ENV, str(mine))
+    assert use_dds_profiles() == str(mine)
+
+
+def test_fast_dds_reads_the_packaged_profiles_without_error(tmp_path, monkeypatch):
+    """Fast DDS parses the file at a process's first participant and says so on a wrong
+    tag (the control: a misspelt element is reported)."""
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, use_dds_profiles
+    monkeypatch.delenv(DDS_PROFILES_ENV, raising=False)
+    path = use_dds_profiles()
+    assert _fast_dds_errors(path) == ''
+    typo = tmp_path / 'typo.xml'
+    typo.write_text(open(path).read().replace('heartbeatPeriod>', 'heartbeatPeriodX>'))
+    assert 'Error parsing' in _fast_dds_errors(str(typo))

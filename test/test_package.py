@@ -248,6 +248,22 @@ def test_ament_index_resolves_the_install(workspace):
         assert (lib / name).is_file() and os.access(lib / name, os.X_OK), name
 
 
+def test_the_install_carries_its_fast_dds_profiles(workspace):
+    """ros/fastdds_profiles.xml is package data: a colcon install's node points Fast DDS at
+    its own installed copy (ros/qos.py use_dds_profiles), identical to the source."""
+    code = textwrap.dedent('''
+        import os
+        os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+        from coil_deploy.ros.qos import use_dds_profiles
+        print(use_dds_profiles())
+    ''')
+    proc = sourced(workspace, f'python -c {shlex.quote(code)}')
+    assert proc.returncode == 0, proc.stderr
+    path = Path(proc.stdout.strip().splitlines()[-1])
+    assert workspace / 'install' in path.parents, path
+    assert path.read_text() == (PKG_SRC / PACKAGE / 'ros' / 'fastdds_profiles.xml').read_text()
+
+
 def test_ros2_run_lookup_finds_every_executable(workspace, tmp_path):
     """`ros2 run coil_deploy <name>` resolves each to the install's lib/coil_deploy."""
     shim = ros2_shim(tmp_path / 'bin')

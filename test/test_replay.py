@@ -275,10 +275,12 @@ def test_node_alone_against_replayed_bag(node, tmp_path):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     collector = Collector(OUTPUTS[node], domain)
     log = open(tmp_path / f'{node}.log', 'w')
-    # the replayer publishes the node's inputs: trusted as their writer (writers.also_trust)
+    # the replayer publishes the node's inputs: trusted as their writer (writers.also_trust);
+    # activation waits only for writers on the domain (no plant: lifecycle.await_writers)
     proc = subprocess.Popen(executable_command(node) + ros_arguments(GOLDENS[rec.name], False,
                                                                      node)
-                            + ['-p', 'writers.also_trust:=bag_replay'],
+                            + ['-p', 'writers.also_trust:=bag_replay',
+                               '-p', 'lifecycle.await_writers:=present'],
                             env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         # A managed node started alone waits unconfigured, with no endpoints; driven

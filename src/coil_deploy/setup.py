@@ -21,7 +21,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'coil_deploy.core.plant': ['plant_kernel.c']},
+    package_data={'coil_deploy.core.plant': ['plant_kernel.c'],
+                  'coil_deploy.ros': ['fastdds_profiles.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

@@ -108,6 +108,8 @@ class GraphRun:
     def _start_processes(self) -> None:
         logs = self.out / 'logs'
         logs.mkdir(parents=True, exist_ok=True)
+        from coil_deploy.ros.qos import use_dds_profiles
+        use_dds_profiles()              # the nodes' and this process's Fast DDS defaults
         env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         for launch in launches(self.files, self.realtime, self.record, self.rt_priority,
                                self.composed):
@@ -194,6 +196,8 @@ class GraphRun:
         # the plant stops the procedure on its own when this process (orchestrator and
         # recorder) dies: it watches this bond (ros/bond.py)
         self.bond = BondServer(BOND_ORCHESTRATOR)
+        from coil_deploy.ros.qos import use_dds_profiles
+        use_dds_profiles()              # (start_plant under ros2 launch starts no processes)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)
@@ -242,7 +246,7 @@ class GraphRun:
             # a tick-0 sample sent meanwhile would be missing from the bag)
             from coil_deploy.ros.inputs import unmatched_readers
             out += [f'recorder reading {u}' for u in unmatched_readers(
-                self.recorder, self.recorder.subscriptions_by_topic, wired=False)]
+                self.recorder, self.recorder.subscriptions_by_topic, 'shown')]
         return out
 
     def _connected(self) -> bool:

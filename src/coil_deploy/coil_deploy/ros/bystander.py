@@ -168,6 +168,8 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
     record = {'joined': time.monotonic(), 'joined_wall': time.time()}
     mine = {t: Tally() for t, _ in topics}         # this visit's share of ``tallies``
     context = rclpy.Context()
+    from coil_deploy.ros.qos import use_dds_profiles
+    use_dds_profiles()
     rclpy.init(context=context)
     node = executor = None
     try:

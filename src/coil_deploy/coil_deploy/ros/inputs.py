@@ -85,7 +85,10 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     node.__dict__.setdefault('input_subscriptions', {})[topic] = sub
 
 
-def unmatched_readers(node: Node, subscriptions: dict, wired: bool = True) -> list[str]:
+AWAIT_WRITERS = ('wiring', 'present')     # lifecycle.await_writers
+
+
+def unmatched_readers(node: Node, subscriptions: dict, expect: str = 'wiring') -> list[str]:
     """The inputs among ``subscriptions`` (topic -> Subscription) whose reader has not yet
     matched every writer it should hear, readable; [] when all have.
 
@@ -93,17 +96,22 @@ def unmatched_readers(node: Node, subscriptions: dict, wired: bool = True) -> li
     show a pair matched while the reader has not matched the writer yet, and a volatile
     sample sent meanwhile is lost for it (a lockstep graph hung at tick 0 that way, CI
     2026-12-19). So the count is the reader's own (Subscription.get_publisher_count).
-    It should hear the wiring's writers of the topic whose node is on the domain (a node
-    run alone, with no plant, waits for none) and any other writer its graph shows with a
-    QoS it can match (a bag replayer). ``wired`` False: only the writers its graph shows (the recorder, whose
-    graph the orchestrator has checked against the wiring for the time mode)."""
+    A reader should hear every writer its graph shows with a QoS it can match, and also
+    (``expect``, lifecycle.await_writers) 'wiring': every writer the wiring names for the
+    topic (the graph run: a node's own graph can lag behind DDS by a second, not even
+    showing the plant's node, measured); 'present': those whose node its graph shows (a
+    node run alone, fed by a bag replayer); 'shown': none beyond the graph (the recorder,
+    whose graph the orchestrator has checked against the wiring for the time mode)."""
     from rclpy.qos import QoSCompatibility, qos_check_compatible
+    from coil_deploy.contract.graph import NODE_NAMES
     from coil_deploy.contract.sros2_policy import edges
     table = edges()
-    present = {name for name, _ in node.get_node_names_and_namespaces()}
+    present = ({name for name, _ in node.get_node_names_and_namespaces()}
+               if expect == 'present' else set(NODE_NAMES))
     out = []
     for topic, sub in subscriptions.items():
-        names = [n for n in table.get(topic, ((), ()))[0] if n in present] if wired else []
+        names = [] if expect == 'shown' else [
+            n for n in table.get(topic, ((), ()))[0] if n in present]
         # (a writer whose QoS the reader cannot match, a bystander's, is not waited for)
         shown = [i for i in node.get_publishers_info_by_topic(topic)
                  if qos_check_compatible(i.qos_profile, sub.qos_profile)[0]

@@ -6,7 +6,8 @@ or by hand through the standard lifecycle services (`ros2 lifecycle set /NODE co
 then `activate`). Nothing is published before activation.
 
 Activation waits (lifecycle.match_timeout, wall time) until each input's reader has
-matched its writers (ros.inputs.unmatched_readers): the first lockstep samples are
+matched its writers (ros.inputs.unmatched_readers; lifecycle.await_writers: the wiring's,
+or for a node run alone those on the domain): the first lockstep samples are
 volatile, and one sent before its reader matched is lost for that reader. A node whose
 readers stay unmatched refuses activation, naming them, and stays inactive (a retry can
 activate it).
@@ -67,17 +68,21 @@ class ManagedNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         from coil_deploy.ros.inputs import unmatched_readers
-        timeout = float(getattr(self, 'values', {}).get('lifecycle.match_timeout', 10.0))
+        values = getattr(self, 'values', {})
+        timeout = float(values.get('lifecycle.match_timeout', 10.0))
+        expect = str(values.get('lifecycle.await_writers', 'wiring'))
         readers = getattr(self, 'input_subscriptions', {})
         t0 = time.monotonic()
-        left = unmatched_readers(self, readers)
+        left = unmatched_readers(self, readers, expect)
         while left and time.monotonic() - t0 < timeout:
             time.sleep(MATCH_POLL_S)
-            left = unmatched_readers(self, readers)
+            left = unmatched_readers(self, readers, expect)
         if left:
+            alone = ("; a node run without the graph's other nodes: "
+                     "-p lifecycle.await_writers:=present") if expect == 'wiring' else ''
             self.get_logger().error(
                 f"activate refused: after lifecycle.match_timeout = {timeout:g} s these "
-                f"inputs' readers have not matched their writers: {'; '.join(left)}")
+                f"inputs' readers have not matched their writers: {'; '.join(left)}{alone}")
             return FAILURE
         waited = time.monotonic() - t0
         if waited > 0.05:

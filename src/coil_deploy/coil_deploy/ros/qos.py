@@ -3,6 +3,8 @@ contract/topics.py, the liveliness leases of lockstep, and the recorder's reader
 
 from __future__ import annotations
 
+import os
+
 from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -42,3 +44,20 @@ def recorder_qos(role: str, realtime: bool) -> QoSProfile:
         profile.reliability = ReliabilityPolicy.BEST_EFFORT
         profile.durability = DurabilityPolicy.VOLATILE
     return profile
+
+
+# Fast DDS 2.x (the Jazzy wheels and packages) reads its default XML profiles from here
+DDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def use_dds_profiles() -> str:
+    """Point Fast DDS at coil_deploy's profiles (ros/fastdds_profiles.xml: a 50 ms reliable
+    heartbeat) unless the user has named a file of their own; returns the file in use.
+    Called before the process's first rclpy.init (Fast DDS reads the file once, at its
+    first participant); child processes inherit it."""
+    if os.environ.get(DDS_PROFILES_ENV):
+        return os.environ[DDS_PROFILES_ENV]
+    from importlib.resources import files
+    path = str(files('coil_deploy.ros') / 'fastdds_profiles.xml')
+    os.environ[DDS_PROFILES_ENV] = path
+    return path

@@ -51,6 +51,8 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args=None) -> 
         # rclpy's handlers would shut the context down at once, losing what is still
         # unacknowledged; ours end the spin loop, then flush_publishers() runs
         from rclpy.signals import SignalHandlerOptions
+        from coil_deploy.ros.qos import use_dds_profiles
+        use_dds_profiles()
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except rclpy.impl.implementation_singleton.rclpy_implementation.RCLError as exc:
         print(f'{name}: refusing to start: {exc}', file=sys.stderr, flush=True)

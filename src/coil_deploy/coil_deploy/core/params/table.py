@@ -182,6 +182,11 @@ SPECS: tuple[ParamSpec, ...] = (
               "wiring's, where their node is on the domain, and any other the graph shows); "
               'after it, activation is refused naming the input. Below the orchestrator\'s '
               'start-up timeout (60 s)', 's', low=0.1, high=50.0),
+    ParamSpec('lifecycle.await_writers', 'wiring', 'whose writers activation waits for '
+              "(besides any its graph shows): wiring, every writer the wiring names for its "
+              'inputs (the graph); present, only those whose node is on the domain (a node run '
+              'alone, e.g. fed by launch_scripts/replay.py)', kind='string',
+              choices=('wiring', 'present')),
     ParamSpec('lockstep.stall_recovery', 0.25, 'lockstep: a node (or the plant) that has '
               'waited this long (wall time) for an input repeats its newest outputs, in case '
               'a reader missed them; must be at most half of supervisor.heartbeat_timeout, so '

@@ -1,0 +1,22 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  coil_deploy's Fast DDS defaults (ros/qos.py, dds_profiles_file): loaded through
+  FASTRTPS_DEFAULT_PROFILES_FILE by every process of the graph unless the user names a
+  file of their own. The only change from Fast DDS's defaults: a reliable writer announces
+  what it holds (heartbeat) every 50 ms instead of every 3 s. A lockstep sample lost on its
+  way (a reader stalled on a loaded machine, its shared-memory port full) is repaired only
+  when the reader learns of it: from the next sample, which lockstep does not send until it
+  arrives, or from the writer's next heartbeat. With 3 s, one lost sample held a
+  writer-reader pair for 1-2 s (the soak's unexpected breaks, README). QoS policies are
+  still the ROS ones (rmw_fastrtps sets them over these profiles).
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="coil_deploy_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>50000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>

@@ -356,6 +356,36 @@ def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
                 assert s['recorded_messages'][topic] == n, (node, topic)
 
 
+HUNG_WATCHDOG = '/**:\n  ros__parameters:\n    supervisor:\n      heartbeat_timeout: 1.0\n'
+
+
+def test_a_hung_node_breaks_after_the_heartbeat_timeout(tmp_path):
+    """SIGSTOP (a hung node, not a dead one: its bond holds, so neither the bond nor the
+    lease decides): the lockstep watchdog (core.safety.liveness.LockstepWatchdog) breaks
+    heartbeat_lost naming its output once it has been missing supervisor.heartbeat_timeout
+    (1 s here, the default; the suite's loaded-machine overlay undone), not before."""
+    g = Graph(tmp_path, deploying(tmp_path) + [override(tmp_path, 'hung.yaml',
+                                                         HUNG_WATCHDOG)])
+    g.wait_clock(1.0)
+    pid = g.pid('growth_estimator')
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        broke = g.probe.wait(lambda: g.probe.broken_since() is not None, 60.0)
+    finally:
+        os.kill(pid, signal.SIGCONT)        # let it finish and stop cleanly
+    assert broke, 'no break within 60 s of the SIGSTOP'
+    code = g.finish()
+    assert code == 3, g.err
+    reason = g.summary['break']['reason']
+    assert reason.startswith('heartbeat_lost') and 'growth' in reason, reason
+    assert 'bond closed' not in reason and 'liveliness' not in reason, reason
+    # the 5 ms watchdog breaks at the timeout, not before; how late is a detection latency
+    waited = float(re.search(r'within (\d+) ms', reason).group(1))
+    assert waited >= 1000.0, reason
+    assert_latency('SIGSTOP growth_estimator (after the 1 s heartbeat timeout)',
+                   waited - 1000.0, reason=reason)
+
+
 def test_killed_supervisor_trips_the_dead_man_switch_within_100ms(tmp_path):
     g = Graph(tmp_path, deploying(tmp_path))
     g.wait_clock(1.0)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost, output_overdue
+from coil_deploy.core.safety.liveness import (LivenessPolicy, LockstepWatchdog, heartbeat_lost,
+                                              output_overdue)
 
 GRACE, SILENCE = 0.02, 0.06
 T = '/coil/growth'
@@ -84,3 +85,47 @@ def test_heartbeat_without_leases(last, now, lost):
 def test_an_output_is_overdue_after_its_timeout(delivered, waited, overdue):
     assert output_overdue(delivered, waited, heartbeat_timeout=1.0,
                           first_output_timeout=10.0) is overdue
+
+
+# -- the lockstep hung-node watchdog (LockstepWatchdog), without DDS ------------------------
+def _dog():
+    return LockstepWatchdog(heartbeat_timeout=1.0, first_output_timeout=10.0)
+
+
+def test_the_wait_counts_from_the_arrival_of_the_ticks_sensors():
+    dog = _dog()
+    missing = [('wdot@0', True)]
+    assert dog.check(2, True, missing, now=100.0, verdict_at=0.0) is None   # arrived now
+    assert dog.check(2, True, missing, now=100.9, verdict_at=0.0) is None
+    assert dog.check(2, True, missing, now=101.2, verdict_at=0.0) == (['wdot@0'],
+                                                                      pytest.approx(1.2))
+
+
+def test_a_new_tick_restarts_the_wait():
+    dog = _dog()
+    dog.check(2, True, [('wdot@0', True)], now=100.0, verdict_at=0.0)
+    assert dog.check(4, True, [('wdot@2', True)], now=100.9, verdict_at=0.0) is None
+    assert dog.check(4, True, [('wdot@2', True)], now=101.5, verdict_at=0.0) is None
+    assert dog.check(4, True, [('wdot@2', True)], now=102.0, verdict_at=0.0)[0] == ['wdot@2']
+
+
+def test_a_plant_stuck_on_the_tick_before_counts_from_the_verdict_and_names_nodes_only():
+    """The sensors of tick k never come (the plant waits for a command of k - P): the wait
+    is since that tick's verdict, and the plant's own streams are not the lost ones."""
+    dog = _dog()
+    missing = [('fbg@2', True), ('fluoro@2', True), ('wdot@0', True)]
+    assert dog.check(2, False, missing, now=50.5, verdict_at=50.0) is None
+    assert dog.check(2, False, missing, now=51.1, verdict_at=50.0) == (['wdot@0'],
+                                                                       pytest.approx(1.1))
+
+
+def test_a_graph_stuck_at_tick_0_breaks_after_the_first_output_timeout():
+    """Outputs never delivered (the tick-0 hang of CI 2026-12-19): not after the heartbeat
+    timeout, after supervisor.first_output_timeout; a stream that has spoken before and is
+    missing as well is named at the heartbeat timeout already."""
+    dog = _dog()
+    never = [('wdot@0', False), ('torque@0', False)]
+    assert dog.check(2, False, never, now=5.0, verdict_at=0.0) is None
+    assert dog.check(2, False, never, now=10.5, verdict_at=0.0)[0] == ['wdot@0', 'torque@0']
+    mixed = [('wdot@0', False), ('growth@0', True)]
+    assert dog.check(2, False, mixed, now=1.5, verdict_at=0.0)[0] == ['growth@0']

@@ -93,3 +93,38 @@ def output_overdue(delivered_before: bool, waited: float, heartbeat_timeout: flo
     ``first_output_timeout`` if not (a first message is slow at start-up; a graph that
     never gets going breaks with a reason instead of waiting for good)."""
     return waited > (heartbeat_timeout if delivered_before else first_output_timeout)
+
+
+@dataclass
+class LockstepWatchdog:
+    """Lockstep: which outputs the next control tick k still waits for are overdue (their
+    node hung, not dead: a dead one is found by its bond or lease first).
+
+    The wait is measured on the wall clock from the arrival of tick k's sensors; while
+    the plant is stuck on the tick before (its sensors of k do not come because a command
+    of that tick never came), from the verdict of that tick, and then only node outputs
+    can be the missing ones. Each output is overdue after ``output_overdue``'s timeout."""
+
+    heartbeat_timeout: float              # supervisor.heartbeat_timeout
+    first_output_timeout: float           # supervisor.first_output_timeout
+    sensors: tuple[str, ...] = ('fbg', 'fluoro')     # the plant's streams, by label
+    _tick: int = -1                       # the tick whose sensors arrived at _since
+    _since: float | None = None
+
+    def check(self, k: int, sensors_in: bool, missing: list[tuple[str, bool]], now: float,
+              verdict_at: float) -> tuple[list[str], float] | None:
+        """``missing``: (label 'name@tick', its stream has delivered before) of the inputs
+        tick k lacks; ``verdict_at``: when the last verdict went out. Returns the overdue
+        labels and how long they were waited for, or None."""
+        if not sensors_in:
+            self._since = None
+            waited = now - verdict_at
+            missing = [(m, d) for m, d in missing if m.split('@')[0] not in self.sensors]
+        elif self._since is None or self._tick != k:
+            self._tick, self._since = k, now          # tick k's sensors are in: from now
+            return None
+        else:
+            waited = now - self._since
+        overdue = [m for m, delivered in missing if output_overdue(
+            delivered, waited, self.heartbeat_timeout, self.first_output_timeout)]
+        return (overdue, waited) if overdue else None

@@ -22,7 +22,7 @@ from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.ros.bond import BondWatch
-from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost, output_overdue
+from coil_deploy.core.safety.liveness import LivenessPolicy, LockstepWatchdog, heartbeat_lost
 from coil_deploy.core.safety.sensor_checks import WatchStall
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
@@ -70,9 +70,9 @@ class SafetySupervisorNode(ControlNode):
                        WDOT: ('wdot', self.wdot), INJECTION: ('injection', self.injection),
                        FORCE_ESTIMATE: ('force_estimate', self.force)}
         self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
-        self.first_output_timeout = v['supervisor.first_output_timeout']
-        self._sensors_wall = None
-        self._sensors_tick = -1
+        # the lockstep hung-node rule (core/safety/liveness.py); this node feeds it
+        self.watchdog = LockstepWatchdog(self.heartbeat_timeout,
+                                         v['supervisor.first_output_timeout'])
         self._verdict_wall = time.monotonic()
         # lost-node policy (core/safety/liveness.py) over the watched writers' events
         self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
@@ -282,25 +282,10 @@ class SafetySupervisorNode(ControlNode):
         k = self.next_tick
         if self.realtime or self.step.silent or k > self.end_tick or k == 0:
             return
-        s = self.sched
-        sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
-                                             self.fluoro.get(s.fluoro_tick(k)) is not None)
-        if not sensors_in:
-            # The plant is stuck on the tick before (a command of it never came)
-            waited = time.monotonic() - self._verdict_wall
-            missing = [m for m in self._lost_candidates(k, waited)
-                       if not m.startswith(('fbg@', 'fluoro@'))]
-            if missing:
-                self._lost(k, missing, waited)
-            self._sensors_wall = None
-            return
-        if self._sensors_wall is None or self._sensors_tick != k:
-            self._sensors_wall, self._sensors_tick = time.monotonic(), k
-            return
-        waited = time.monotonic() - self._sensors_wall
-        missing = self._lost_candidates(k, waited)
-        if missing:
-            self._lost(k, missing, waited)
+        found = self.watchdog.check(k, self._sensors_in(k), self._missing(k),
+                                    time.monotonic(), self._verdict_wall)
+        if found:
+            self._lost(k, *found)
 
     def _lost(self, k: int, missing: list[str], waited: float | None,
               since: float | None = None, how: str | None = None) -> None:
@@ -309,9 +294,7 @@ class SafetySupervisorNode(ControlNode):
         s = self.sched
         names = sorted(set(self.step.silent) | {m.split('@')[0] for m in missing})
         self.step.lost(names, self._lost_text(names, k - self.P, waited, since, how))
-        sensors_in = not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
-                                             self.fluoro.get(s.fluoro_tick(k)) is not None)
-        if sensors_in:
+        if self._sensors_in(k):
             self.on_input()             # tick k computes without the lost outputs
             return
         # The plant is stuck on the tick before: the verdict already given for that tick
@@ -335,16 +318,23 @@ class SafetySupervisorNode(ControlNode):
             how += f', {since * 1e3:.0f} ms after its last message'
         return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'
 
-    def _lost_candidates(self, k: int, waited: float | None = None) -> list[str]:
-        """Missing inputs of tick k from streams that have delivered before; with
-        ``waited`` (s the tick has waited), those overdue (core.safety.liveness
-        output_overdue: a stream that has never delivered only after
-        supervisor.first_output_timeout)."""
-        return [f'{name}@{tick}' for name, store, tick in self.requirements(k)
-                if tick is not None and store.get(tick) is None
-                and (store.latest_tick is not None if waited is None else output_overdue(
-                    store.latest_tick is not None, waited, self.heartbeat_timeout,
-                    self.first_output_timeout))]
+    def _sensors_in(self, k: int) -> bool:
+        """Whether the plant's sensor samples of tick k (if it has any) have arrived."""
+        s = self.sched
+        return not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
+                                       self.fluoro.get(s.fluoro_tick(k)) is not None)
+
+    def _missing(self, k: int) -> list[tuple[str, bool]]:
+        """The inputs tick k lacks: ('name@tick', whether that stream has delivered)."""
+        return [(f'{name}@{tick}', store.latest_tick is not None)
+                for name, store, tick in self.requirements(k)
+                if tick is not None and store.get(tick) is None]
+
+    def _lost_candidates(self, k: int) -> list[str]:
+        """Missing inputs of tick k from streams that have delivered before: a node that
+        has not yet spoken is not 'lost' by its lease (the watchdog's first-output rule
+        covers it)."""
+        return [m for m, delivered in self._missing(k) if delivered]
 
     def compute(self, k: int, ns: int) -> list:
         s, prev = self.sched, self.sched.previous(k)

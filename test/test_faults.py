@@ -540,7 +540,9 @@ def test_dropout_in_realtime_breaks_on_wall_time(tmp_path):
     (here a 0.25 s timeout: this 2-core machine stalls a realtime node for up to ~120 ms)
     breaks inside the dropout. A realtime run on this machine may break earlier for a
     load-made reason (an overshoot, see test_graph): then it is run again, at most 3 times,
-    and the earlier reasons are reported."""
+    and the earlier reasons are reported. At SCHED_FIFO 50, as the README asks for
+    realtime here: at normal priority a fresh-clone CI run (2026-12-19) gave 2 of 3
+    attempts a loop that was not real time (late fraction 0.15) and one an overshoot."""
     start, length, timeout = 1.0, 0.5, 0.25
     earlier = []
     for attempt in range(3):
@@ -549,7 +551,7 @@ def test_dropout_in_realtime_breaks_on_wall_time(tmp_path):
         files = [CONFIG / 'r3a_force_regulation.yaml', override(run_dir, 'dropout.yaml', DROPOUT.format(
             duration=start + length + 1.0, post_break=0.5, start=start, length=length)
             + f'    supervisor:\n      sensor_timeout: {timeout}\n')]
-        g = Graph(run_dir, files, '--realtime')
+        g = Graph(run_dir, files, '--realtime', '--rt-priority', '50')
         p = g.probe
         if not p.wait(lambda: p.broken_since() is not None or g.proc.poll() is not None, 60.0):
             g.fail('no break')

@@ -16,7 +16,7 @@ import pytest
 from coil_deploy.bag.compare import compare
 from coil_deploy.contract.graph import COMPOSITIONS, NODE_NAMES, launches
 from coil_deploy.contract.topics import TOPICS
-from graph_helpers import CONFIG, ROOT, bringup, duration_file
+from graph_helpers import CONFIG, ROOT, bringup, duration_file, unclean_exits
 
 R3A = CONFIG / 'r3a_force_regulation.yaml'
 pytestmark = pytest.mark.timeout(600)
@@ -67,7 +67,8 @@ def test_composed_lockstep_records_the_same_bag(separate_and_composed):
     summary = json.loads((tmp / 'composed' / 'summary.json').read_text())
     assert summary['outcome'] == 'completed'
     assert summary['processes'] == {'container': list(NODE_NAMES)}
-    assert summary['exit_codes'] == {'container': 0}
+    assert set(summary['exit_codes']) == {'container'}      # one process, stopped cleanly
+    assert not unclean_exits(tmp / 'composed', summary['exit_codes']), summary['exit_codes']
     # every node reported its own counts, and nothing published was lost
     by_node = summary['published_messages']['nodes']['container']['by_node']
     assert sorted(by_node) == sorted(NODE_NAMES)

@@ -93,6 +93,9 @@ class GraphRun:
         self.realtime, self.record = realtime, record
         # issue 13: SCHED_FIFO priority of every node (0: off); composition (graph.py)
         self.rt_priority, self.composed = rt_priority, composed
+        # Fast DDS defaults of this process and of the nodes it starts (they inherit it)
+        from coil_deploy.ros.qos import use_dds_profiles
+        use_dds_profiles()
         self.hosts: dict[str, str] = {}     # node -> the process (executable) running it
         self.resident_kib: dict[str, int] = {}
         self.cpu_s: dict[str, float] = {}
@@ -108,8 +111,6 @@ class GraphRun:
     def _start_processes(self) -> None:
         logs = self.out / 'logs'
         logs.mkdir(parents=True, exist_ok=True)
-        from coil_deploy.ros.qos import use_dds_profiles
-        use_dds_profiles()              # the nodes' and this process's Fast DDS defaults
         env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         for launch in launches(self.files, self.realtime, self.record, self.rt_priority,
                                self.composed):
@@ -196,8 +197,6 @@ class GraphRun:
         # the plant stops the procedure on its own when this process (orchestrator and
         # recorder) dies: it watches this bond (ros/bond.py)
         self.bond = BondServer(BOND_ORCHESTRATOR)
-        from coil_deploy.ros.qos import use_dds_profiles
-        use_dds_profiles()              # (start_plant under ros2 launch starts no processes)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)

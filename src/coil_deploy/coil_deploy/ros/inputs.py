@@ -85,9 +85,6 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     node.__dict__.setdefault('input_subscriptions', {})[topic] = sub
 
 
-AWAIT_WRITERS = ('wiring', 'present')     # lifecycle.await_writers
-
-
 def unmatched_readers(node: Node, subscriptions: dict, expect: str = 'wiring') -> list[str]:
     """The inputs among ``subscriptions`` (topic -> Subscription) whose reader has not yet
     matched every writer it should hear, readable; [] when all have.

@@ -55,24 +55,7 @@ def bringup(out: Path, scenarios, domain: int | None = None, *extra: str,
                           timeout=timeout, cwd=ROOT)
 
 
-# ros/runner.py: after every message was delivered and counted ("published messages: ..."),
-# a node tears DDS down under faulthandler's 3 s watchdog, which exits with code 1 (and
-# prints where) when destroy_node hangs: about 1 in 50 stops here (counted in the soak
-# logs of 2026-12-19: 4 of 192 node stops with the heartbeat profile, 3 of 216 without)
-TEARDOWN_WATCHDOG = 'Timeout (0:00:03)!'
-
-
-def unclean_exits(run: Path, exit_codes: dict) -> list[str]:
-    """The node processes of a run in ``run`` whose exit was not a clean stop: anything but
-    0, or 1 from the teardown watchdog after the node had counted what it published."""
-    bad = []
-    for name, code in exit_codes.items():
-        if code == 0:
-            continue
-        log = run / 'logs' / f'{name}.log'
-        text = log.read_text(errors='replace') if log.is_file() else ''
-        counted = text.rfind('published messages: ')
-        if code == 1 and counted >= 0 and TEARDOWN_WATCHDOG in text[counted:]:
-            continue
-        bad.append(f'{name}: exit {code}')
-    return bad
+def unclean_exits(exit_codes: dict) -> list[str]:
+    """The node processes of a run whose exit was not a clean stop (0: a DDS teardown that
+    hangs after everything was delivered exits 0 too, ros/exit_watchdog.py)."""
+    return [f'{name}: exit {code}' for name, code in exit_codes.items() if code != 0]

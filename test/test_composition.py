@@ -68,7 +68,7 @@ def test_composed_lockstep_records_the_same_bag(separate_and_composed):
     assert summary['outcome'] == 'completed'
     assert summary['processes'] == {'container': list(NODE_NAMES)}
     assert set(summary['exit_codes']) == {'container'}      # one process, stopped cleanly
-    assert not unclean_exits(tmp / 'composed', summary['exit_codes']), summary['exit_codes']
+    assert not unclean_exits(summary['exit_codes']), summary['exit_codes']
     # every node reported its own counts, and nothing published was lost
     by_node = summary['published_messages']['nodes']['container']['by_node']
     assert sorted(by_node) == sorted(NODE_NAMES)

@@ -305,11 +305,11 @@ def commands_finite(bag) -> list[str]:
 
 def assert_clean_stop(s) -> None:
     """Every node went through its stop (acknowledged, counted: ros/runner.py run_nodes) and
-    none had to be killed. Exit 0, or 1 when DDS teardown hung after the count (seen in
-    about 1 of 50 stops here; faulthandler prints where) - never a crash or a kill."""
+    none had to be killed: exit 0 (a DDS teardown that hangs after the count exits 0 too,
+    ros/exit_watchdog.py) - never a crash or a kill."""
     assert len(s['published_messages']['nodes']) == 6, sorted(s['published_messages']['nodes'])
     assert not s['killed_at_stop'], s['killed_at_stop']
-    assert set(s['exit_codes'].values()) <= {0, 1}, s['exit_codes']
+    assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
 
 
 def ms_after_last_message(reason: str) -> float:

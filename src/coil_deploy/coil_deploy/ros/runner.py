@@ -115,15 +115,21 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args=None) -> 
         else:
             # Everything is delivered: tear DDS down (so other participants learn at once
             # that this one left), then leave without the interpreter's own finalisation
-            # (1.8 s of DDS destructors). destroy_node hung, holding the GIL, in about 1 of
-            # 50 stops here: faulthandler's C watchdog then prints where and exits (code 1)
-            import faulthandler
-            faulthandler.dump_traceback_later(3.0, exit=True)
-            teardown()
-            faulthandler.cancel_dump_traceback_later()
+            # (1.8 s of DDS destructors). destroy_node can hang holding the GIL (about 1 in
+            # 50 stops here): ExitDeadline prints where and still exits 0, from C
+            from coil_deploy.ros.exit_watchdog import ExitDeadline
+            with ExitDeadline(_teardown_timeout(nodes), code=0):
+                teardown()
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)
+
+
+def _teardown_timeout(nodes: Sequence[Node]) -> float:
+    """lifecycle.teardown_timeout of the process (the longest of its nodes')."""
+    values = [n.get_parameter('lifecycle.teardown_timeout').value for n in nodes
+              if n.has_parameter('lifecycle.teardown_timeout')]
+    return float(max(values)) if values else 3.0
 
 
 def apply_realtime(node: Node) -> None:

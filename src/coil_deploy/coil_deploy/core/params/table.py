@@ -187,6 +187,11 @@ SPECS: tuple[ParamSpec, ...] = (
               'inputs (the graph); present, only those whose node is on the domain (a node run '
               'alone, e.g. fed by launch_scripts/replay.py)', kind='string',
               choices=('wiring', 'present')),
+    ParamSpec('lifecycle.teardown_timeout', 3.0, 'after a clean stop (everything delivered '
+              'and counted), tearing DDS down may take this long (wall time); a teardown that '
+              'hangs longer (rclpy destroy_publisher, about 1 in 50 stops here) has its stacks '
+              'printed and the process exits 0 all the same (ros/exit_watchdog.py)', 's',
+              low=0.1, high=60.0),
     ParamSpec('lockstep.stall_recovery', 0.25, 'lockstep: a node (or the plant) that has '
               'waited this long (wall time) for an input repeats its newest outputs, in case '
               'a reader missed them; must be at most half of supervisor.heartbeat_timeout, so '

@@ -386,6 +386,32 @@ def test_a_hung_node_breaks_after_the_heartbeat_timeout(tmp_path):
                    waited - 1000.0, reason=reason)
 
 
+def test_a_hung_supervisor_trips_the_dead_man_switch_after_two_heartbeat_timeouts(tmp_path):
+    """SIGSTOP the supervisor (hung, not dead: its bond holds, so the bond and the lease
+    lines of core/safety/deadman.py do not decide): the plant stops injection and base
+    motion itself once the verdict it waits for is 2 x supervisor.heartbeat_timeout
+    overdue (README timeout table row 6), not before, and names the silence."""
+    g = Graph(tmp_path, deploying(tmp_path) + [override(tmp_path, 'hung.yaml',
+                                                         HUNG_WATCHDOG)])
+    g.wait_clock(1.0)
+    pid = g.pid('safety_supervisor')
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        # the plant's verdict-less wait lasts 2 s; then it ends the lockstep run
+        time.sleep(2.0 * 1.0 + 2.0)
+    finally:
+        os.kill(pid, signal.SIGCONT)        # let it finish and stop cleanly
+    code = g.finish()
+    assert code == 3, g.err
+    reason = g.summary['break']['reason']
+    assert reason.startswith('supervisor_lost'), reason
+    assert 'bond closed' not in reason and 'liveliness' not in reason, reason
+    waited = float(re.search(r'none within (\d+) ms', reason).group(1))
+    assert waited == 2000.0, reason
+    t_stop = float(re.search(r'after t = ([0-9.]+) s', reason).group(1))
+    assert g.bag.contact_force.stamp.max() <= t_stop + 1e-9
+
+
 def test_killed_supervisor_trips_the_dead_man_switch_within_100ms(tmp_path):
     g = Graph(tmp_path, deploying(tmp_path))
     g.wait_clock(1.0)

@@ -29,7 +29,8 @@ from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
-from coil_deploy.core.safety.liveness import LivenessPolicy, heartbeat_lost
+from coil_deploy.core.safety.deadman import SUPERVISOR, DeadmanSwitch
+from coil_deploy.core.safety.liveness import LivenessPolicy
 from coil_deploy.core.safety.sensor_checks import resends_allowed
 from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT,
                                          PlantStep)
@@ -54,7 +55,6 @@ NAME = 'plant_simulator'
 REALTIME_WARMUP_S = 0.5     # realtime: the longest warm-up before the 1 ms grid starts
 WARMUP_ANSWERS = 25         # ... ended by this many FBG samples in a row answered
 WARMUP_ANSWER_S = 0.002     # ... each within this time (one control period)
-SUPERVISOR = '/safety/status'
 
 
 class PlantSimulator(ManagedNode):
@@ -87,8 +87,11 @@ class PlantSimulator(ManagedNode):
         self._sent_tick = -1
         self._resends: dict[int, int] = {}     # tick -> re-sends of its samples
         self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
-        # the supervisor's loss, by the lost-node policy (core/safety/liveness.py)
-        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
+        # the dead-man switch's rules (core/safety/deadman.py)
+        self.deadman = DeadmanSwitch(
+            LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence']),
+            v['supervisor.heartbeat_timeout'], ARM_TICKS * self.P, LIVELINESS_LEASE_S,
+            self.realtime)
         self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
         self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
@@ -105,7 +108,6 @@ class PlantSimulator(ManagedNode):
         import os
         self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
         self._t_tick = time.perf_counter()
-        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
         self.stall_recovery = v['lockstep.stall_recovery']
         self.max_resends = resends_allowed(v)   # re-sends of one stalled tick
         self._wait_tick, self._wait_wall = -1, 0.0
@@ -202,50 +204,31 @@ class PlantSimulator(ManagedNode):
         self._on_input()
 
     def _on_supervisor_liveliness(self, topic: str, event) -> None:
-        """The supervisor's process is gone (no writer of /safety/status alive): stop
-        injection and base motion at once (dead-man's switch)."""
+        """The verdicts' writer lost or regained liveliness (the dead-man switch's second
+        line)."""
         now = time.monotonic()
         if event.alive_count > 0:
-            if self.liveness.alive_changed(SUPERVISOR, True, now) and \
-                    self.liveness.watch(SUPERVISOR).flaps == 1:
+            if self.deadman.liveliness(True, now):
                 self.get_logger().warning('/safety/status: writer alive again after a '
                                           'liveliness loss (a lease missed under load, '
                                           'not the supervisor; counted, not logged again)')
         elif event.not_alive_count_change > 0:
-            self.liveness.alive_changed(SUPERVISOR, False, now)
+            self.deadman.liveliness(False, now)
 
     def _check_supervisor(self) -> None:
-        """The supervisor's writer has lost liveliness and its verdict is due and missing
-        (lockstep: the verdict of the waiting tick; realtime: none for two control periods):
-        it is gone. (A lease missed under load alone, the verdict still coming, is not.)"""
-        # First line: the supervisor's process is gone, its bond closed (ros/bond.py)
-        self.supervisor_bond.poll()
-        if self.supervisor_bond.lost and self.started and not self.finished:
-            now = time.monotonic()
-            since = now - self.last_arrival.get(SUPERVISOR, now)
-            self._deadman(f'its process is gone (bond closed), {since * 1e3:.0f} ms after '
-                          'its last message')
+        """Is the supervisor's process gone (core/safety/deadman.py, lines 1 and 2)?"""
+        if not self.started or self.finished:
             return
-        if self.supervisor_bond.connected:
-            return          # a lease lost while the bond holds: a stall, not a death
-        # Second line, liveliness: a supervisor whose bond never connected
-        watch = self.liveness.watch(SUPERVISOR)
-        if watch.lost_since is None or not self.started or self.finished \
-                or (self.status.latest_tick or 0) < ARM_TICKS * self.P:
-            return          # armed once the run is under way (first ticks are slow)
-        now = time.monotonic()
-        if SUPERVISOR in self.last_arrival:
-            self.liveness.arrived(SUPERVISOR, self.last_arrival[SUPERVISOR])
-        since = self.liveness.silent_for(SUPERVISOR, now)
-        if self.realtime:               # a live node can stall ~100 ms here (as the supervisor)
-            due = heartbeat_lost(self.last_arrival.get(SUPERVISOR), now, self.heartbeat_timeout)
-        else:
-            k = self.plant.tick
-            due = self.liveness.lost(SUPERVISOR, now, k % self.P == 0
-                                     and self.status.get(k) is None)
-        if due:
-            self._deadman(f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} '
-                          f'ms), {since * 1e3:.0f} ms after its last message')
+        self.supervisor_bond.poll()
+        k = self.plant.tick
+        how = self.deadman.gone(
+            time.monotonic(), bond_lost=self.supervisor_bond.lost,
+            bond_connected=self.supervisor_bond.connected,
+            last_verdict=self.last_arrival.get(SUPERVISOR),
+            latest_verdict_tick=self.status.latest_tick,
+            verdict_missing=k % self.P == 0 and self.status.get(k) is None)
+        if how:
+            self._deadman(how)
 
     def _deadman(self, how: str) -> None:
         if not self.started or self.finished or self.deadman_reason:
@@ -257,9 +240,7 @@ class PlantSimulator(ManagedNode):
             self.step.stop(k)
         else:
             self.plant.stop()
-        self.deadman_reason = (f'supervisor_lost: no /safety/status after t = '
-                               f'{k * self.sched.h:.3f} s: {how}: injection and base motion '
-                               'stopped by the plant')
+        self.deadman_reason = self.deadman.reason(how, k * self.sched.h)
         self.get_logger().error(self.deadman_reason)
         if not self.realtime:
             self._finish()
@@ -442,14 +423,11 @@ class PlantSimulator(ManagedNode):
             return
         if self._wait_tick != k:
             self._wait_tick, self._wait_wall = k, time.monotonic()
-        # 2 x the timeout: the supervisor's own watchdog (one timeout) must be able to
-        # name a lost node before the plant concludes that the supervisor itself is gone
-        # armed once the supervisor has spoken: lost means it was there and went silent
-        # A supervisor alive but silent (hung): 2 x the timeout, so that its own watchdog
-        # (one timeout) can name a lost node before the plant concludes it is gone itself
-        if self.status.get(k) is None and self.status.latest_tick is not None and \
-                time.monotonic() - self._wait_wall > 2.0 * self.heartbeat_timeout:
-            self._deadman(f'none within {2e3 * self.heartbeat_timeout:.0f} ms')
+        how = self.deadman.silent(           # a hung supervisor (deadman.py, line 3)
+            time.monotonic(), spoken=self.status.latest_tick is not None,
+            waiting_since=self._wait_wall if self.status.get(k) is None else None)
+        if how:
+            self._deadman(how)
 
     def _publish_tick(self, published=None) -> None:
         """What the plant published (its current tick's samples, truth, markers and, in
@@ -652,10 +630,10 @@ class PlantSimulator(ManagedNode):
                            injection=self.injection.latest())
         self._check_supervisor()
         st = self.status.latest()
-        silent = (self.last_status_wall is not None
-                  and time.monotonic() - self.last_status_wall > self.heartbeat_timeout)
-        if silent and not self.plant.stopped:
-            self._deadman(f'none within {1e3 * self.heartbeat_timeout:.0f} ms')
+        how = self.deadman.silent(time.monotonic(), spoken=self.last_status_wall is not None,
+                                  waiting_since=self.last_status_wall)
+        if how and not self.plant.stopped:
+            self._deadman(how)
         if st:
             self.step.stop(self.plant.tick)
         self.steps += 1

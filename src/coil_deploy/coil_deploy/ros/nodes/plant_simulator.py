@@ -36,6 +36,7 @@ from coil_deploy.core.loop.steps import (CLOCK, FBG, FLUORO, INJECTION, STATUS, 
                                          PlantStep)
 from coil_deploy.bag.encoders import encode
 from coil_deploy.core.growth.source import profile_for_node
+from coil_deploy.ros.profiling import TickProfile, realtime_report
 from coil_deploy.ros.realtime import DeadlineLoop
 from coil_deploy.ros.bond import BondServer, BondWatch
 from coil_deploy.contract.graph import WIRING
@@ -105,9 +106,7 @@ class PlantSimulator(ManagedNode):
         self._last_sent: list = []
         self.last_status_wall = None
         self.verdicts = 0                   # /safety/status arrivals (realtime warm-up)
-        import os
-        self._profile = {} if os.environ.get('COIL_DEPLOY_PROFILE') else None
-        self._t_tick = time.perf_counter()
+        self.profile = TickProfile()        # COIL_DEPLOY_PROFILE=1 (ros/profiling.py)
         self.stall_recovery = v['lockstep.stall_recovery']
         self.max_resends = resends_allowed(v)   # re-sends of one stalled tick
         self._wait_tick, self._wait_wall = -1, 0.0
@@ -118,12 +117,12 @@ class PlantSimulator(ManagedNode):
     def configure_endpoints(self) -> None:
         def q(name):
             return topic_qos(name, self.realtime)
-        self.pub = {n: self._timed(self.create_publisher(t, n, q(n)), n) for n, t in (
+        self.pub = {n: self.profile.timed(self.create_publisher(t, n, q(n)), n) for n, t in (
             ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
             ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
             ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray))}
         if not self.realtime:
-            self.pub['/clock'] = self._timed(self.create_publisher(Clock, '/clock',
+            self.pub['/clock'] = self.profile.timed(self.create_publisher(Clock, '/clock',
                                                                    q('/clock')), '/clock')
         subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
         subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
@@ -163,36 +162,19 @@ class PlantSimulator(ManagedNode):
             self.torque.put(len(self.latencies), tau)
         else:
             self.torque.put(tick_of(ns, self.h_ns), tau)
-        self._trace('torque')
+        self.profile.since_tick('torque')
         self._on_input()
-
-    def _timed(self, pub, name):
-        import os
-        if not os.environ.get('COIL_DEPLOY_PROFILE'):
-            return pub
-        orig = pub.publish
-        prof = self.__dict__.setdefault('_pubprof', {})
-        def publish(data):
-            t0 = time.perf_counter()
-            orig(data)
-            prof.setdefault(name, []).append(time.perf_counter() - t0)
-        pub.publish = publish
-        return pub
-
-    def _trace(self, what: str) -> None:
-        if self._profile is not None:
-            self._profile.setdefault(what, []).append(time.perf_counter() - self._t_tick)
 
     def _on_wdot(self, data: bytes) -> None:
         ns, v = vector_values(data, 6)
         self.wdot.put(tick_of(ns, self.h_ns), v[0])
-        self._trace('wdot')
+        self.profile.since_tick('wdot')
         self._on_input()
 
     def _on_injection(self, data: bytes) -> None:
         ns, v = vector_values(data, 6)
         self.injection.put(tick_of(ns, self.h_ns), v[0])
-        self._trace('injection')
+        self.profile.since_tick('injection')
         self._on_input()
 
     def _on_status(self, data: bytes) -> None:
@@ -200,7 +182,7 @@ class PlantSimulator(ManagedNode):
         self.status.put(tick_of(ns, self.h_ns), broken)
         self.last_status_wall = time.monotonic()
         self.verdicts += 1
-        self._trace('status')
+        self.profile.since_tick('status')
         self._on_input()
 
     def _on_supervisor_liveliness(self, topic: str, event) -> None:
@@ -362,8 +344,7 @@ class PlantSimulator(ManagedNode):
             return
         self._publish_tick(published)
         self._last_progress = time.monotonic()
-        if self._profile is not None:
-            self._profile.setdefault('step_and_publish', []).append(time.perf_counter() - t_in)
+        self.profile.add('step_and_publish', time.perf_counter() - t_in)
 
     def _hold_allowed(self, k: int, got) -> bool:
         """Commands may be held at tick k once the supervisor has broken (its verdict of k
@@ -439,10 +420,7 @@ class PlantSimulator(ManagedNode):
                 continue                        # realtime: wall clock, no /clock
             if k_pub % self.P == 0 and k_pub != self._sent_tick:
                 self._sent_tick, self._last_sent = k_pub, []
-                if self._profile is not None:
-                    self._profile.setdefault('publish', []).append(
-                        time.perf_counter() - self._t_tick)
-                self._t_tick = time.perf_counter()
+                self.profile.new_tick()
             data = encode(topic, self._ns(stamp), payload, self.backend)
             if topic in (FBG, FLUORO, CLOCK):
                 self._last_sent.append((topic, data))
@@ -489,14 +467,8 @@ class PlantSimulator(ManagedNode):
         k = self.plant.tick
         ns = self._ns(k)
         outcome = outcome or ('break' if self.plant.stopped else 'completed')
-        if self._profile:
-            import numpy as np
-            self._profile.update({'pub ' + n: v for n, v in
-                                  getattr(self, '_pubprof', {}).items()})
-            for what, xs in self._profile.items():
-                a = 1e3 * np.asarray(xs)
-                print(f'profile {what}: median {np.median(a):.3f} ms, p90 '
-                      f'{np.percentile(a, 90):.3f} ms (n {a.size})', flush=True)
+        for line in self.profile.report():
+            print(line, flush=True)
         self.get_logger().info(f'procedure finished at t = {k * self.sched.h:.3f} s: {outcome}')
         values = [('finished', 'true'), ('outcome', outcome), ('tick', str(k))]
         if self.deadman_reason:
@@ -511,14 +483,9 @@ class PlantSimulator(ManagedNode):
         if self.realtime and self._rt_loop is not None and self._rt_loop.passes:
             import numpy as np
             lag = 1e-6 * np.asarray(self._rt_loop.lateness_ns)
-            import os
-            if os.environ.get('COIL_DEPLOY_PROFILE'):        # where the misses were
-                worst = np.argsort(lag)[-10:]
-                print('profile worst loop passes (pass, lateness ms): ' + ', '.join(
-                    f'{i}: {lag[i]:.1f}' for i in sorted(worst)), flush=True)
-                print('profile first latencies (ms): ' + ', '.join(
-                    f'{x:.1f}' for x in self.latencies[getattr(self, '_lat_from', 0):][:40]),
-                    flush=True)
+            if self.profile.on:                          # where the misses were
+                for line in realtime_report(lag, self.latencies[getattr(self, '_lat_from', 0):]):
+                    print(line, flush=True)
             values += [('deadline_misses', str(self._rt_loop.deadline_misses)),
                        ('wakeup_lateness_max_ms', f'{lag.max():.4f}'),
                        ('warmup_ms', f'{getattr(self, "warmup_ms", 0.0):.1f}'),

@@ -22,7 +22,8 @@ from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.ros.bond import BondWatch
-from coil_deploy.core.safety.liveness import LivenessPolicy, LockstepWatchdog, heartbeat_lost
+from coil_deploy.core.safety.liveness import LivenessPolicy, LockstepWatchdog
+from coil_deploy.core.safety.lost_nodes import LostNodeJudge
 from coil_deploy.core.safety.sensor_checks import WatchStall
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
@@ -74,8 +75,10 @@ class SafetySupervisorNode(ControlNode):
         self.watchdog = LockstepWatchdog(self.heartbeat_timeout,
                                          v['supervisor.first_output_timeout'])
         self._verdict_wall = time.monotonic()
-        # lost-node policy (core/safety/liveness.py) over the watched writers' events
-        self.liveness = LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence'])
+        # which watched node is lost: the rules (core/safety/lost_nodes.py)
+        self.lost_nodes = LostNodeJudge(
+            LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence']), WATCHED,
+            self.heartbeat_timeout, ARM_TICKS * self.P, self.P, self.realtime)
         # the watched nodes' process bonds (ros/bond.py), by watched topic
         self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
@@ -182,74 +185,35 @@ class SafetySupervisorNode(ControlNode):
         output is also due and missing (``_check_lost``); a writer alive again is cleared."""
         now = time.monotonic()
         if event.alive_count > 0:
-            if self.liveness.alive_changed(topic, True, now) and \
-                    self.liveness.watch(topic).flaps == 1:
+            if self.lost_nodes.liveliness(topic, True, now):
                 self.get_logger().warning(
                     f'{topic}: writer alive again after a liveliness loss (a lease '
                     'missed under load, not the node; counted, not logged again)')
         elif event.not_alive_count_change > 0:
-            self.liveness.alive_changed(topic, False, now)
+            self.lost_nodes.liveliness(topic, False, now)
 
     def _check_lost(self) -> None:
-        """A writer without liveliness whose output is due and missing: that node is lost
-        (lockstep: its output of the tick before is needed now; realtime: nothing from it
-        for two control periods)."""
+        """Is a watched node lost (core/safety/lost_nodes.py)? Then break naming it."""
         if self.step.last_inputs is None:
             return          # (before the start, start-up load can starve DDS of a lease)
-        now = time.monotonic()
-        # First line: a watched node's process is gone, its bond socket closed by the
-        # kernel (ros/bond.py). Certain and immediate; a stalled process keeps its bond.
-        dead = []
-        for topic, bond in self.node_bonds.items():
+        for bond in self.node_bonds.values():
             bond.poll()
-            if bond.lost and WATCHED[topic][0] not in self.step.silent:
-                dead.append(topic)
-        if dead and not (self.next_tick > self.end_tick):
-            since = max(now - self.last_arrival.get(t, now) for t in dead)
-            how = 'its process is gone (bond closed)'
-            if self.realtime:
-                if not self.core.state.broken:
-                    self.core.force_break(self._now_t(), self._lost_text(
-                        [WATCHED[t][0] for t in dead], since=since, how=how))
-                    self._publish_now()
-            elif self.next_tick > 0:
-                k = self.next_tick
-                self._lost(k, [f'{WATCHED[t][0]}@{k - self.P}' for t in dead], None, since,
-                           how)
-            return
-        if self.realtime:
-            # realtime: no leases (they cost latency here); a node silent for longer than
-            # supervisor.heartbeat_timeout is lost (a live node stalls ~100 ms here)
-            overdue = [t for t in WATCHED if heartbeat_lost(self.last_arrival.get(t), now,
-                                                             self.heartbeat_timeout)]
-            if overdue and not self.core.state.broken:
-                since = max(now - self.last_arrival[t] for t in overdue)
-                self.core.force_break(self._now_t(), self._lost_text(
-                    [WATCHED[t][0] for t in overdue], waited=since))
-                self._publish_now()
-            return
-        if self.next_tick < ARM_TICKS * self.P:
-            return          # the first ticks are slow (lazy imports, first calls)
-        for topic in WATCHED:
-            if topic in self.last_arrival:
-                self.liveness.arrived(topic, self.last_arrival[topic])
-        # Second line, liveliness: only for a node whose bond never connected (one on
-        # another host); a lease lost by a node whose bond holds is a stall, not a death
-        lost = [t for t in self.liveness.candidates(now) if not self.node_bonds[t].connected]
-        if not lost:
-            return
-        gone = self.liveness.gone(now)
-        sinces = {t: self.liveness.silent_for(t, now) for t in lost}
         k = self.next_tick
-        if k > self.end_tick or k == 0:
-            return                      # the run is over or has not started
-        names = {name: t for t in lost for name in WATCHED[t]}
-        due = [m for m in self._lost_candidates(k) if m.split('@')[0] in names]
-        due += [f'{WATCHED[t][0]}@{k - self.P}' for t in gone
-                if not any(m.split('@')[0] in WATCHED[t] for m in due)]
-        if due:
-            since = max(sinces[names[m.split('@')[0]]] for m in due)
-            self._lost(k, due, None, since)
+        loss = self.lost_nodes.judge(
+            time.monotonic(), k, self.end_tick,
+            bonds_lost={t for t, b in self.node_bonds.items() if b.lost},
+            bonds_connected={t for t, b in self.node_bonds.items() if b.connected},
+            silent=set(self.step.silent), last_arrival=self.last_arrival,
+            due=lambda: self._lost_candidates(k))
+        if loss is None:
+            return
+        if not self.realtime:
+            self._lost(k, list(loss.outputs), None, loss.since, loss.how)
+        elif not self.core.state.broken:
+            text = (self._lost_text(list(loss.outputs), waited=loss.since) if loss.silence
+                    else self._lost_text(list(loss.outputs), since=loss.since, how=loss.how))
+            self.core.force_break(self._now_t(), text)
+            self._publish_now()
 
     def _on_growth(self, data: bytes) -> None:
         ns, (t_c,) = joint_values(data, ('coil_helix_length',))

@@ -304,8 +304,9 @@ class GraphRun:
             res.failed, res.message = True, f'lifecycle: {problem}'
             return res
         self.managed_up = True
-        if not self.monitor.start_plant():
-            res.failed, res.message = True, 'the plant refused to start'
+        problem = self.monitor.start_plant()
+        if problem:
+            res.failed, res.message = True, problem
             return res
         progress = Progress(v['scenario.name'], v['scenario.duration'], unit='s')
         t_start = time.monotonic()

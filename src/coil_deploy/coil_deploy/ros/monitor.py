@@ -79,16 +79,34 @@ class Monitor(Node):
         and base motion and reports its final tick, so the recorder can be drained."""
         return self._call(self.stop_client, timeout)
 
-    def start_plant(self, timeout: float = 10.0) -> bool:
+    def start_plant(self, timeout: float = 10.0) -> str | None:
         """/plant/start, retried when unanswered (as the lifecycle calls): a second request
-        that finds the plant started means the first one was taken."""
+        that finds the plant started means the first one was taken. None once started,
+        else why not: refused (its answer), or no answer at all while the run shows no
+        progress (answers lost while the plant runs, as a realtime soak run saw for 10 s,
+        count as started)."""
         t0 = time.monotonic()
+        requests = 0
         while time.monotonic() - t0 < timeout:
+            requests += 1
             answer = self._wait(self.start_client.call_async(Trigger.Request()),
                                 self.ATTEMPT_S)
             if answer is not None:
-                return answer.success or answer.message == 'already started'
-        return False
+                if answer.success or answer.message == 'already started':
+                    return None
+                return f'the plant refused to start: {answer.message}'
+            if self.progressing():
+                self.get_logger().warning('/plant/start: no answer, but the plant runs '
+                                          '(its answer was lost)')
+                return None
+        plural = 's' if requests != 1 else ''
+        return (f'/plant/start unanswered: {requests} request{plural} in {timeout:.0f} s, '
+                'and the plant shows no progress')
+
+    def progressing(self) -> bool:
+        """The plant runs: /clock (lockstep) or its commands' stamps (realtime) have moved,
+        or it has already reported its end."""
+        return self.sim_time > 0.0 or self.t0_ns is not None or self.finished.is_set()
 
     # the state a transition leads to (lifecycle_msgs/State labels)
     _GOAL = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',

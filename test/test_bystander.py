@@ -97,6 +97,27 @@ def test_bystander_mid_run_lockstep(tmp_path):
 # `make soak SOAK_REALTIME=N` runs it, N times.
 
 
+def test_a_bystander_does_not_count_its_own_rosout_writer():
+    """On a domain with nobody else, every join finds no publisher, /rosout included
+    (its own rosout writer is not the graph's: counted, it made --until-idle wait for a
+    graph that had long gone, and the soak killed the bystander with its report unsaid)."""
+    domain = claim_domain_id()
+    try:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        proc = subprocess.run([sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics',
+                               '/rosout', SENSOR, '--stay', '1.0', '--pause', '0.1',
+                               '--repeat', '3'],
+                              capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+    finally:
+        release_domain_id(domain)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(report['visits']) == 3
+    assert [v['publishers'] for v in report['visits']] == \
+        [{'/rosout': 0, SENSOR: 0}] * 3, report['visits']
+
+
 @pytest.mark.parametrize('argv, fragment', [
     (['--topics', 'fbg/joint_states'], "a topic name starts with '/'"),
     (['--topics', '/fbg/joint_states:reliable'], "QoS mode 'reliable'"),

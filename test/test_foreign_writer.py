@@ -21,7 +21,8 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import override
-from trust_helpers import FBG, Bystander, Injector, Republisher, wait_started
+from trust_helpers import (FBG, MODES, REALTIME_ARGS, Bystander, Injector, Republisher,
+                           wait_started)
 
 pytestmark = pytest.mark.timeout(300)
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
@@ -58,13 +59,11 @@ def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str
     return reason
 
 
-# realtime: not yet passing on this machine (the plant stalled or broke on its own in
-# every realtime run of these tests; issue 15's closing note): lockstep only for now
-@pytest.mark.parametrize('mode', ['lockstep'])
+@pytest.mark.parametrize('mode', MODES)
 def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     realtime = mode == 'realtime'
     g = Graph(tmp_path, files(tmp_path, 3.0),
-              *(['--realtime'] if realtime else []))
+              *(REALTIME_ARGS if realtime else []))
     wait_started(g, realtime)
     rep = Republisher(g.domain)
     try:
@@ -107,9 +106,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     # few messages went out is DDS's discovery order: 1 of 3 runs here had none)
 
 
-# realtime: not yet passing on this machine (the plant stalled or broke on its own in
-# every realtime run of these tests; issue 15's closing note): lockstep only for now
-@pytest.mark.parametrize('mode', ['lockstep'])
+@pytest.mark.parametrize('mode', MODES)
 def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     realtime = mode == 'realtime'
     topic = '/catheter/base_velocity_cmd'
@@ -117,7 +114,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     longer = override(tmp_path, 'post_break.yaml',
                       '/**:\n  ros__parameters:\n    sim:\n      post_break_duration: 3.0\n')
     g = Graph(tmp_path, files(tmp_path, 3.0) + [longer],
-              *(['--realtime'] if realtime else []))
+              *(REALTIME_ARGS if realtime else []))
     wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)
     try:

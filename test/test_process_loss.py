@@ -24,7 +24,7 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import ROOT, override
-from trust_helpers import COMMANDS, Watcher, wait_started
+from trust_helpers import COMMANDS, MODES, REALTIME_ARGS, Watcher, wait_started
 
 pytestmark = pytest.mark.timeout(300)
 # the fault under test is a process loss: a node stalled by this loaded machine must not
@@ -63,12 +63,10 @@ def _alive(pids) -> list[int]:
     return alive
 
 
-# realtime: not yet passing on this machine (the plant stalled or broke on its own in
-# every realtime run of these tests; issue 15's closing note): lockstep only for now
-@pytest.mark.parametrize('mode', ['lockstep'])
+@pytest.mark.parametrize('mode', MODES)
 def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     realtime = mode == 'realtime'
-    g = Graph(tmp_path, files(tmp_path), *(['--realtime'] if realtime else []))
+    g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))
     w = Watcher(g.domain)
     try:
         _wait_commanding(g, w, realtime)
@@ -91,12 +89,10 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
                    commands_after_kill=after, reason=reason.split(':')[0])
 
 
-# realtime: not yet passing on this machine (the plant stalled or broke on its own in
-# every realtime run of these tests; issue 15's closing note): lockstep only for now
-@pytest.mark.parametrize('mode', ['lockstep'])
+@pytest.mark.parametrize('mode', MODES)
 def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mode):
     realtime = mode == 'realtime'
-    g = Graph(tmp_path, files(tmp_path), *(['--realtime'] if realtime else []))
+    g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))
     w = Watcher(g.domain)
     try:
         _wait_commanding(g, w, realtime, t=1.5)
@@ -132,7 +128,9 @@ def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mod
     from rosbags.rosbag2 import Reader
     with Reader(bag) as reader:
         rosbags_count = sum(1 for _ in reader.messages())
-        clock = [c for c in reader.connections if c.topic == '/clock']
+        # (realtime has no /clock: the sensors' stream must be there all the same)
+        clock = [c for c in reader.connections
+                 if c.topic == ('/fbg/joint_states' if realtime else '/clock')]
         newest = max(ts for _, ts, _ in reader.messages(connections=clock))
     from mcap.reader import make_reader
     (mcap_file,) = bag.glob('*.mcap')

@@ -12,6 +12,12 @@ FBG = '/fbg/joint_states'
 COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
             '/coil/injection_rate_cmd')
 
+# Both time modes; realtime on SCHED_FIFO 50, as the README asks for realtime here (at
+# normal priority the plant stalled or broke on its own in every realtime run of these
+# tests, 2026-12-17)
+MODES = ['lockstep', 'realtime']
+REALTIME_ARGS = ('--realtime', '--rt-priority', '50')
+
 
 class OutsideNode:
     """An rclpy node in its own context on ``domain``, spun in a thread."""

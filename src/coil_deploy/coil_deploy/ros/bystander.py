@@ -100,6 +100,13 @@ def profile_for(topic: str, mode: str, publishers=()):
     return profile
 
 
+def others_publishing(node, topic: str) -> int:
+    """The publishers of ``topic`` that are not ``node``'s own."""
+    me = (node.get_name(), node.get_namespace())
+    return sum((p.node_name, p.node_namespace) != me
+               for p in node.get_publishers_info_by_topic(topic))
+
+
 def _publishers(node, topic: str, executor, deadline: float):
     """The topic's publishers as discovered until ``deadline`` (monotonic; 'echo' mode)."""
     while True:
@@ -204,9 +211,12 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
                 node.get_node_names_and_namespaces()
                 next_poll += 1.0 / poll_graph
             executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
-        # publishers discovered per topic: a topic that said nothing meanwhile (diagnostics
-        # come at start and end) was still seen
-        record['publishers'] = {t: node.count_publishers(t) for t, _ in topics}
+        # publishers discovered per topic, this node's own (its /rosout) apart: a topic that
+        # said nothing meanwhile (diagnostics come at start and end) was still seen; a
+        # graph that has gone leaves none (--until-idle), although the own /rosout writer
+        # made every join look busy once the graph discovered it in time (a soak of
+        # 2026-12-20 whose bystanders never left)
+        record['publishers'] = {t: others_publishing(node, t) for t, _ in topics}
         record['unresolved'] = unresolved
     finally:
         # Leave: destroy the node (its endpoints are unmatched at once), shut the context

@@ -17,9 +17,14 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import faulthandler
+import os
 
 _SIGEV_THREAD = 2           # <bits/sigevent-consts.h>
 _CLOCK_MONOTONIC = 1        # <bits/time.h>
+# COIL_DEPLOY_HANG_DUMP=DIR: at the deadline gdb writes every thread's native stack to
+# DIR/hang-<pid>.txt (the exit then waits GDB_DUMP_S for it)
+HANG_DUMP_ENV = 'COIL_DEPLOY_HANG_DUMP'
+GDB_DUMP_S = 15.0
 
 
 class _Sigevent(ctypes.Structure):
@@ -54,6 +59,10 @@ class ExitDeadline:
         self._libc = None
 
     def __enter__(self) -> 'ExitDeadline':
+        dump = os.environ.get(HANG_DUMP_ENV)
+        if dump:                    # the native stacks too, by gdb, before the exit
+            self._dump_timer = self._arm_dump(dump)
+            self.exit_after = max(self.exit_after, GDB_DUMP_S)
         self._timer = self._arm_exit_timer(self.seconds + self.exit_after)
         # without the timer, faulthandler ends the process itself (code 1)
         faulthandler.dump_traceback_later(self.seconds, exit=self._timer is None)
@@ -61,6 +70,9 @@ class ExitDeadline:
 
     def __exit__(self, *exc) -> None:
         faulthandler.cancel_dump_traceback_later()
+        if getattr(self, '_dump_timer', None) is not None:
+            self._libc.timer_delete(self._dump_timer)
+            self._dump_timer = None
         if self._timer is not None:
             self._libc.timer_delete(self._timer)
             self._timer = None
@@ -70,11 +82,23 @@ class ExitDeadline:
         """True when the exit code given is the one a hang ends with (the C timer)."""
         return self._timer is not None
 
+    def _arm_dump(self, directory: str):
+        """A timer at the deadline whose notification is libc's system(): gdb prints every
+        thread's native stack into ``directory``/hang-<pid>.txt (diagnosis of the hang)."""
+        path = os.path.join(directory, f'hang-{os.getpid()}.txt')
+        self._command = ctypes.create_string_buffer(
+            (f"gdb -p {os.getpid()} -batch -ex 'thread apply all bt' > '{path}' 2>&1")
+            .encode())
+        return self._arm(self.seconds, 'system', ctypes.addressof(self._command))
+
     def _arm_exit_timer(self, seconds: float):
+        return self._arm(seconds, '_exit', self.code or None)
+
+    def _arm(self, seconds: float, function: str, value):
         try:
             libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
-            exit_fn = ctypes.cast(libc._exit, ctypes.c_void_p).value
-            event = _Sigevent(sigev_value=self.code or None, sigev_notify=_SIGEV_THREAD,
+            exit_fn = ctypes.cast(getattr(libc, function), ctypes.c_void_p).value
+            event = _Sigevent(sigev_value=value, sigev_notify=_SIGEV_THREAD,
                               sigev_notify_function=exit_fn)
             timer = ctypes.c_void_p()
             if libc.timer_create(_CLOCK_MONOTONIC, ctypes.byref(event),

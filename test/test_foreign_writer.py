@@ -62,7 +62,9 @@ def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str
 @pytest.mark.parametrize('mode', MODES)
 def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     realtime = mode == 'realtime'
-    g = Graph(tmp_path, files(tmp_path, 3.0),
+    # realtime runs 3 s of wall time in 3 s: the intruder, made after 1 s, is discovered
+    # by then or not (one run here ended first); 8 s leave room, as lockstep's 10 s wall do
+    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0),
               *(REALTIME_ARGS if realtime else []))
     wait_started(g, realtime)
     rep = Republisher(g.domain)

@@ -20,13 +20,14 @@ CLOCK = 'clock'
 # reliable writer; keep-last drops the oldest unacknowledged samples beyond it.
 DEPTH = {SENSOR: 1000, COMMAND: 1000, LATCHED: 1, STATUS: 1000, CLOCK: 1000}
 DURABLE = (COMMAND, LATCHED)      # transient local
-# Liveliness of node outputs (LIVELY_TOPICS): their writers offer AUTOMATIC liveliness with
-# this lease, so a reader learns within it that a writer's process is gone (kill -9, a
-# crash). The supervisor breaks on a lost controller, the plant stops on a lost
-# supervisor (dead-man's switch). DDS asserts it from its own threads (every 2/3 of the
-# lease in rmw_fastrtps), so a busy Python process does not lose it; a loss is seen
-# 20-50 ms after the last assertion (measured after kill -9).
-LIVELINESS_LEASE_S = 0.03
+# Liveliness of node outputs (LIVELY_TOPICS), with graph.liveliness_lease > 0 (off by
+# default): their writers offer AUTOMATIC liveliness with that lease, so a reader learns
+# within it that a writer's process is gone when no process bond (ros/bond.py) can tell
+# (another host). DDS asserts it from its own threads (every 2/3 of the lease in
+# rmw_fastrtps); a loss was seen 20-50 ms after the last assertion with 30 ms (kill -9).
+# Off by default: that assertion, on Fast DDS 2.14's event thread, deadlocked a node's
+# participant for good when a remote writer left meanwhile (gdb, 2026-12-20).
+LIVELINESS_LEASE_S = 0.03          # the value that was measured (README, timeouts row 1)
 # A reader starved of CPU sees a lease missed and regained within ~1 ms (the writer's
 # assertion was queued, measured at start-up here): a loss counts once it lasts this long,
 # and only while that writer's output is due and missing (nodes/safety_supervisor.py).

@@ -13,10 +13,13 @@ import time
 from std_msgs.msg import Header
 
 from coil_deploy.contract.graph import WIRING
-from coil_deploy.contract.topics import LIVELINESS_LEASE_S
 from coil_deploy.core.loop.steps import CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT
 from coil_deploy.ros.inputs import tick_of
 from coil_deploy.ros.publications import repeating
+
+# after a break, a missing command is awaited this long before it is held (a live node's
+# comes within milliseconds; two of the 30 ms leases this was first measured with)
+HOLD_AFTER_S = 0.06
 
 
 class LockstepDriving:
@@ -60,7 +63,7 @@ class LockstepDriving:
 
     def _hold_allowed(self, k: int, got) -> bool:
         """Commands may be held at tick k once the supervisor has broken (its verdict of k
-        says so) and the missing ones have been awaited for two liveliness leases (a live
+        says so) and the missing ones have been awaited for HOLD_AFTER_S (a live
         node's command arrives within milliseconds)."""
         if got[3] is not True:
             return False
@@ -70,7 +73,7 @@ class LockstepDriving:
         if self._wait_tick != k:
             self._wait_tick, self._wait_wall = k, time.monotonic()
             return False
-        if time.monotonic() - self._wait_wall > 2.0 * LIVELINESS_LEASE_S:
+        if time.monotonic() - self._wait_wall > HOLD_AFTER_S:
             self.held |= missing
             return True
         return False

@@ -9,8 +9,7 @@ from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from coil_deploy.contract.topics import (BY_NAME, DEPTH, DURABLE, LATCHED, LIVELINESS_LEASE_S,
-                                         LIVELY_TOPICS)
+from coil_deploy.contract.topics import BY_NAME, DEPTH, DURABLE, LATCHED, LIVELY_TOPICS
 
 
 def qos(role: str) -> QoSProfile:
@@ -22,15 +21,21 @@ def qos(role: str) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-def topic_qos(name: str, realtime: bool = False) -> QoSProfile:
-    """A topic's QoS: its role's, plus, for the watched node outputs in lockstep, an
-    AUTOMATIC liveliness lease (topics.LIVELINESS_LEASE_S) on both ends (realtime runs use
-    none: the leases cost latency there, topics.py)."""
+def topic_qos(name: str, realtime: bool = False, lease: float = 0.0) -> QoSProfile:
+    """A topic's QoS: its role's, plus, for the watched node outputs in lockstep with
+    ``lease`` > 0 (graph.liveliness_lease), an AUTOMATIC liveliness lease on both ends
+    (realtime runs use none: the leases cost latency there, topics.py)."""
     profile = qos(BY_NAME[name].role)
-    if name in LIVELY_TOPICS and not realtime:
+    if lease > 0 and name in LIVELY_TOPICS and not realtime:
         profile.liveliness = LivelinessPolicy.AUTOMATIC
-        profile.liveliness_lease_duration = Duration(seconds=LIVELINESS_LEASE_S)
+        profile.liveliness_lease_duration = Duration(seconds=lease)
     return profile
+
+
+def node_lease(node) -> float:
+    """graph.liveliness_lease of a node (0 when it has none)."""
+    values = getattr(node, 'values', None) or {}
+    return float(values.get('graph.liveliness_lease', 0.0))
 
 
 def recorder_qos(role: str, realtime: bool) -> QoSProfile:

@@ -187,6 +187,14 @@ SPECS: tuple[ParamSpec, ...] = (
               'inputs (the graph); present, only those whose node is on the domain (a node run '
               'alone, e.g. fed by launch_scripts/replay.py)', kind='string',
               choices=('wiring', 'present')),
+    ParamSpec('graph.liveliness_lease', 0.0, 'lockstep: an AUTOMATIC liveliness lease on '
+              "each node's watched output (both ends: every node of a graph must have the "
+              'same value), a second line besides the process bonds for a node whose bond '
+              'cannot connect (another host); 0: none, the default. Fast DDS 2.14 can '
+              'deadlock a participant when a writer with a lease asserts it (every 2/3 '
+              'of the lease, on its event thread) while a remote writer is being removed '
+              '(a bystander or a node leaving): gdb traces of 2026-12-20, Fast-DDS issue '
+              '6502', 's', low=0.0, high=10.0),
     ParamSpec('lifecycle.teardown_timeout', 3.0, 'after a clean stop (everything delivered '
               'and counted), tearing DDS down may take this long (wall time); a teardown that '
               'hangs longer (rclpy destroy_publisher, about 1 in 50 stops here) has its stacks '
@@ -584,6 +592,12 @@ def check_consistency(scenario: Scenario) -> None:
                             f"'supervisor.heartbeat_timeout' = "
                             f"{v['supervisor.heartbeat_timeout']:g} s: a node's first output "
                             f"must be given at least as long as any later one")
+    if v.get('graph.liveliness_lease', 0.0) > 0 and 'supervisor.node_silence' in v and \
+            v['supervisor.node_silence'] <= v['graph.liveliness_lease']:
+        raise ScenarioError(f"parameter 'supervisor.node_silence' = "
+                            f"{v['supervisor.node_silence']:g} s is not longer than "
+                            f"'graph.liveliness_lease' = {v['graph.liveliness_lease']:g} s: "
+                            'a node would be declared lost before its lease could tell')
     if 'lockstep.stall_recovery' in v and 'supervisor.heartbeat_timeout' in v and \
             2.0 * v['lockstep.stall_recovery'] > v['supervisor.heartbeat_timeout']:
         raise ScenarioError(f"parameter 'lockstep.stall_recovery' = "

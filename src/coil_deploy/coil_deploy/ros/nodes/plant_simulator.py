@@ -31,8 +31,7 @@ from coil_deploy.contract import wire
 from coil_deploy.bag.encoders import encode
 from coil_deploy.bag.markers import RclpyBackend
 from coil_deploy.contract.topics import (ARM_TICKS, BOND_ORCHESTRATOR, BOND_PLANT, FBG_JOINTS,
-                                         LIVELINESS_GRACE_S, LIVELINESS_LEASE_S,
-                                         RECORDER_PROGRESS)
+                                         LIVELINESS_GRACE_S, RECORDER_PROGRESS)
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.growth.source import profile_for_node
@@ -48,7 +47,7 @@ from coil_deploy.ros.inputs import (TickInputs, bool_value, joint_values, status
                                     subscribe, tick_of, vector_values)
 from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
 from coil_deploy.ros.profiling import TickProfile
-from coil_deploy.ros.qos import qos, topic_qos
+from coil_deploy.ros.qos import node_lease, qos, topic_qos
 from coil_deploy.ros.realtime import DeadlineLoop
 from coil_deploy.ros.runner import run_node
 
@@ -88,7 +87,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         # the dead-man switch's rules (core/safety/deadman.py)
         self.deadman = DeadmanSwitch(
             LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence']),
-            v['supervisor.heartbeat_timeout'], ARM_TICKS * self.P, LIVELINESS_LEASE_S,
+            v['supervisor.heartbeat_timeout'], ARM_TICKS * self.P, v['graph.liveliness_lease'],
             self.realtime)
         self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
         self.held: set[int] = set()         # commands held after a break (lost nodes)
@@ -113,7 +112,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
 
     def configure_endpoints(self) -> None:
         def q(name):
-            return topic_qos(name, self.realtime)
+            return topic_qos(name, self.realtime, node_lease(self))
         self.pub = {n: self.profile.timed(self.create_publisher(t, n, q(n)), n) for n, t in (
             ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
             ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),

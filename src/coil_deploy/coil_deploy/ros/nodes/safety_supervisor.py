@@ -32,10 +32,9 @@ from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_
 from coil_deploy.bag.encoders import encode
 from coil_deploy.ros.inputs import TickInputs, joint_values, subscribe, vector_values
 from coil_deploy.ros.runner import run_node
-from coil_deploy.ros.qos import topic_qos
+from coil_deploy.ros.qos import node_lease, topic_qos
 from coil_deploy.ros.control_node import ControlNode
-from coil_deploy.contract.topics import (ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S,
-                                LIVELINESS_LEASE_S)
+from coil_deploy.contract.topics import ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S
 
 # The node outputs the supervisor watches (liveliness) and its names for them
 # (topics.LIVELY_TOPICS: one per node; the joint controller's force estimate comes from
@@ -90,7 +89,7 @@ class SafetySupervisorNode(ControlNode):
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
         def q(name):
-            return topic_qos(name, self.realtime)
+            return topic_qos(name, self.realtime, node_lease(self))
         for topic, cb in (('/fbg/joint_states', self._on_fbg),
                           ('/fluoro/base_displacement', self._on_fluoro),
                           ('/coil/growth', self._on_growth),
@@ -276,7 +275,7 @@ class SafetySupervisorNode(ControlNode):
                    waited: float | None = None, since: float | None = None,
                    how: str | None = None) -> str:
         when = '' if tick is None else f' for t = {tick * self.sched.h:.3f} s'
-        how = how or (f'its writer lost liveliness (lease {LIVELINESS_LEASE_S * 1e3:.0f} ms)'
+        how = how or (f'its writer lost liveliness (lease {node_lease(self) * 1e3:.0f} ms)'
                       if waited is None else f'within {waited * 1e3:.0f} ms')
         if since is not None:
             how += f', {since * 1e3:.0f} ms after its last message'

@@ -115,8 +115,8 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     # the run goes on 3 s after the break, so that /safety/reset can be called meanwhile
     longer = override(tmp_path, 'post_break.yaml',
                       '/**:\n  ros__parameters:\n    sim:\n      post_break_duration: 3.0\n')
-    g = Graph(tmp_path, files(tmp_path, 3.0) + [longer],
-              *(REALTIME_ARGS if realtime else []))
+    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0) + [longer],
+              *(REALTIME_ARGS if realtime else []))     # (realtime: as the republisher's)
     wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)
     try:

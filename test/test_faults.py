@@ -403,7 +403,12 @@ def test_a_hung_supervisor_trips_the_dead_man_switch_after_two_heartbeat_timeout
         os.kill(pid, signal.SIGCONT)        # let it finish and stop cleanly
     code = g.finish()
     assert code == 3, g.err
-    reason = g.summary['break']['reason']
+    # the plant's own final report names it (summary.json's break may be the supervisor's
+    # heartbeat_lost, given once it runs again: its verdict takes precedence there)
+    reasons = [r.values['reason'] for r in g.bag.diagnostics or []
+               if r.name == 'plant_simulator' and r.values.get('reason')]
+    assert reasons, [r.name for r in g.bag.diagnostics or []]
+    reason = reasons[-1]
     assert reason.startswith('supervisor_lost'), reason
     assert 'bond closed' not in reason and 'liveliness' not in reason, reason
     waited = float(re.search(r'none within (\d+) ms', reason).group(1))

@@ -96,10 +96,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    # the bag, summary.json and the report are written: leave without the interpreter's finalisation
-    # of DDS objects, which hung a completed bringup.py for 3 min in a suite run
-    # (2026-12-20), as it hangs a node's teardown now and then (ros/exit_watchdog.py)
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    from coil_deploy.ros.exit_watchdog import exit_now
+    exit_now(main())        # the bag, summary.json and the report are written

@@ -133,20 +133,13 @@ def main(argv=None) -> int:
         print(f'played {len(messages)} messages on {len(pubs)} topics from {bag}', flush=True)
         # a DDS teardown can hang after all was acknowledged: then exit 0 all the same,
         # after the nodes' lifecycle.teardown_timeout (ros/exit_watchdog.py)
-        from coil_deploy.core.params.table import SPECS
-        from coil_deploy.ros.exit_watchdog import ExitDeadline
-        limit = next(s.default for s in SPECS if s.name == 'lifecycle.teardown_timeout')
-        with ExitDeadline(limit, code=EXIT_COMPLETED):
+        from coil_deploy.ros.exit_watchdog import ExitDeadline, teardown_timeout_default
+        with ExitDeadline(teardown_timeout_default(), code=EXIT_COMPLETED):
             node.destroy_node()
             rclpy.try_shutdown()
     return EXIT_COMPLETED
 
 
 if __name__ == '__main__':
-    # every message is published and acknowledged: leave without the interpreter's finalisation
-    # of DDS objects, which hung a completed bringup.py for 3 min in a suite run
-    # (2026-12-20), as it hangs a node's teardown now and then (ros/exit_watchdog.py)
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    from coil_deploy.ros.exit_watchdog import exit_now
+    exit_now(main())        # every message is published and acknowledged

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -359,20 +360,28 @@ def test_killed_node_breaks_within_100ms(tmp_path, victim, topics):
 HUNG_WATCHDOG = '/**:\n  ros__parameters:\n    supervisor:\n      heartbeat_timeout: 1.0\n'
 
 
+@contextmanager
+def hung(tmp_path, node: str):
+    """A deploying graph (heartbeat_timeout 1 s) whose ``node`` is SIGSTOPped at t = 1 s
+    (hung, not dead: its bond holds) for the block, then let go to finish and stop."""
+    g = Graph(tmp_path, deploying(tmp_path) + [override(tmp_path, 'hung.yaml',
+                                                         HUNG_WATCHDOG)])
+    g.wait_clock(1.0)
+    pid = g.pid(node)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield g
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 def test_a_hung_node_breaks_after_the_heartbeat_timeout(tmp_path):
     """SIGSTOP (a hung node, not a dead one: its bond holds, so neither the bond nor the
     lease decides): the lockstep watchdog (core.safety.liveness.LockstepWatchdog) breaks
     heartbeat_lost naming its output once it has been missing supervisor.heartbeat_timeout
     (1 s here, the default; the suite's loaded-machine overlay undone), not before."""
-    g = Graph(tmp_path, deploying(tmp_path) + [override(tmp_path, 'hung.yaml',
-                                                         HUNG_WATCHDOG)])
-    g.wait_clock(1.0)
-    pid = g.pid('growth_estimator')
-    os.kill(pid, signal.SIGSTOP)
-    try:
+    with hung(tmp_path, 'growth_estimator') as g:
         broke = g.probe.wait(lambda: g.probe.broken_since() is not None, 60.0)
-    finally:
-        os.kill(pid, signal.SIGCONT)        # let it finish and stop cleanly
     assert broke, 'no break within 60 s of the SIGSTOP'
     code = g.finish()
     assert code == 3, g.err
@@ -391,16 +400,8 @@ def test_a_hung_supervisor_trips_the_dead_man_switch_after_two_heartbeat_timeout
     lines of core/safety/deadman.py do not decide): the plant stops injection and base
     motion itself once the verdict it waits for is 2 x supervisor.heartbeat_timeout
     overdue (README timeout table row 6), not before, and names the silence."""
-    g = Graph(tmp_path, deploying(tmp_path) + [override(tmp_path, 'hung.yaml',
-                                                         HUNG_WATCHDOG)])
-    g.wait_clock(1.0)
-    pid = g.pid('safety_supervisor')
-    os.kill(pid, signal.SIGSTOP)
-    try:
-        # the plant's verdict-less wait lasts 2 s; then it ends the lockstep run
-        time.sleep(2.0 * 1.0 + 2.0)
-    finally:
-        os.kill(pid, signal.SIGCONT)        # let it finish and stop cleanly
+    with hung(tmp_path, 'safety_supervisor') as g:
+        time.sleep(2.0 * 1.0 + 2.0)     # the plant's verdict-less wait lasts 2 s, then it ends
     code = g.finish()
     assert code == 3, g.err
     # the plant's own final report names it (summary.json's break may be the supervisor's

@@ -9,7 +9,7 @@ from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy
 
 from coil_deploy.contract.topics import LIVELY_TOPICS
-from coil_deploy.core.params.table import SPECS, ScenarioError
+from coil_deploy.core.params.table import SPEC_BY_NAME, ScenarioError
 from coil_deploy.ros.qos import node_lease, topic_qos
 
 def _lease_ns(profile) -> int:
@@ -18,8 +18,7 @@ def _lease_ns(profile) -> int:
 
 
 def test_no_lease_by_default():
-    spec = next(s for s in SPECS if s.name == 'graph.liveliness_lease')
-    assert spec.default == 0.0
+    assert SPEC_BY_NAME['graph.liveliness_lease'].default == 0.0
     for topic in LIVELY_TOPICS:
         profile = topic_qos(topic)
         assert profile.liveliness != LivelinessPolicy.AUTOMATIC or _lease_ns(profile) == 0, topic

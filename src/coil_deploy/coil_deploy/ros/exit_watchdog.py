@@ -27,6 +27,23 @@ HANG_DUMP_ENV = 'COIL_DEPLOY_HANG_DUMP'
 GDB_DUMP_S = 15.0
 
 
+def exit_now(code: int) -> None:
+    """Leave at once, output flushed, without the interpreter's finalisation of DDS
+    objects (1.8 s of destructors, and it can hang: a completed bringup.py hung in it for
+    3 min in a suite run, 2026-12-20). For a process whose work is all written."""
+    import sys
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def teardown_timeout_default() -> float:
+    """lifecycle.teardown_timeout's default (core/params/table.py), for a process
+    without the parameter."""
+    from coil_deploy.core.params.table import SPEC_BY_NAME
+    return float(SPEC_BY_NAME['lifecycle.teardown_timeout'].default)
+
+
 class _Sigevent(ctypes.Structure):
     # struct sigevent of glibc on LP64 (x86_64, aarch64): 64 bytes
     _fields_ = [('sigev_value', ctypes.c_void_p),           # union sigval: _exit's status

@@ -38,6 +38,11 @@ def node_lease(node) -> float:
     return float(values.get('graph.liveliness_lease', 0.0))
 
 
+def node_qos(node, name: str) -> QoSProfile:
+    """topic_qos of ``name`` for a node of the graph: its time mode, its lease."""
+    return topic_qos(name, getattr(node, 'realtime', False), node_lease(node))
+
+
 def recorder_qos(role: str, realtime: bool) -> QoSProfile:
     """The recorder's reader of a topic of ``role``: keep-all (a recorder that stalls for
     a moment queues, it does not drop), no lease (it accepts any writer). Realtime: best

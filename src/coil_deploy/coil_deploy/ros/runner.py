@@ -4,7 +4,6 @@ on one executor (ros/container.py); realtime priority for the spinning thread.""
 
 from __future__ import annotations
 
-import os
 import sys
 from typing import Callable, Sequence
 
@@ -117,19 +116,20 @@ def run_nodes(name: str, factories: Sequence[Callable[[], Node]], args=None) -> 
             # that this one left), then leave without the interpreter's own finalisation
             # (1.8 s of DDS destructors). destroy_node can hang holding the GIL (about 1 in
             # 50 stops here): ExitDeadline prints where and still exits 0, from C
-            from coil_deploy.ros.exit_watchdog import ExitDeadline
+            from coil_deploy.ros.exit_watchdog import ExitDeadline, exit_now
             with ExitDeadline(_teardown_timeout(nodes), code=0):
                 teardown()
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(0)
+            exit_now(0)
 
 
 def _teardown_timeout(nodes: Sequence[Node]) -> float:
     """lifecycle.teardown_timeout of the process (the longest of its nodes')."""
     values = [n.get_parameter('lifecycle.teardown_timeout').value for n in nodes
               if n.has_parameter('lifecycle.teardown_timeout')]
-    return float(max(values)) if values else 3.0
+    if values:
+        return float(max(values))
+    from coil_deploy.ros.exit_watchdog import teardown_timeout_default
+    return teardown_timeout_default()
 
 
 def apply_realtime(node: Node) -> None:

@@ -22,7 +22,7 @@ from coil_deploy.contract.topics import BASE_JOINT, BY_NAME, FBG_JOINTS
 from coil_deploy.core.loop.steps import DIAGNOSTICS, FBG, FLUORO, GROWTH, INJECTION, STATUS, \
     TIP_TARGET
 from coil_deploy.ros.inputs import (TickInputs, joint_values, message_class, subscribe, vector_values)
-from coil_deploy.ros.qos import node_lease, topic_qos
+from coil_deploy.ros.qos import node_qos
 from coil_deploy.ros.control_node import ControlNode
 
 # What a step reads of each input topic: wire bytes -> (stamp ns, payload)
@@ -58,7 +58,7 @@ class StepNode(ControlNode):
         for topic in self.inputs:
             subscribe(self, topic, self._receiver(topic))
         self.pubs = {topic: self.pub_diag if topic == DIAGNOSTICS else self.create_publisher(
-            message_class(BY_NAME[topic].type), topic, topic_qos(topic, self.realtime, node_lease(self)))
+            message_class(BY_NAME[topic].type), topic, node_qos(self, topic))
             for topic in self.outputs}
 
     def make_step(self, values):

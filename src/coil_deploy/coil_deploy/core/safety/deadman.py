@@ -36,8 +36,7 @@ class DeadmanSwitch:
     def liveliness(self, alive: bool, now: float) -> bool:
         """A liveliness event of the verdicts' writer; True on the first lease regained
         after a loss (a lease missed under load: worth one warning)."""
-        return self.policy.alive_changed(SUPERVISOR, alive, now) and \
-            self.policy.watch(SUPERVISOR).flaps == 1
+        return self.policy.first_flap(SUPERVISOR, alive, now)
 
     def gone(self, now: float, *, bond_lost: bool, bond_connected: bool,
              last_verdict: float | None, latest_verdict_tick: int | None,

@@ -53,6 +53,11 @@ class LivenessPolicy:
             w.lost_since = now
         return False
 
+    def first_flap(self, name: str, alive: bool, now: float) -> bool:
+        """A liveliness event; True on the first lease regained after a loss (a lease
+        missed under load: worth one warning, later ones are only counted)."""
+        return self.alive_changed(name, alive, now) and self.watch(name).flaps == 1
+
     def arrived(self, name: str, now: float) -> None:
         self.watch(name).last_arrival = now
 

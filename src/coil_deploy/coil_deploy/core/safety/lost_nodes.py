@@ -49,8 +49,7 @@ class LostNodeJudge:
     def liveliness(self, topic: str, alive: bool, now: float) -> bool:
         """A liveliness event of a watched writer; True on its first lease regained after
         a loss (a lease missed under load: worth one warning)."""
-        return self.policy.alive_changed(topic, alive, now) and \
-            self.policy.watch(topic).flaps == 1
+        return self.policy.first_flap(topic, alive, now)
 
     def judge(self, now: float, k: int, end_tick: int, *, bonds_lost: set[str],
               bonds_connected: set[str], silent: set[str],

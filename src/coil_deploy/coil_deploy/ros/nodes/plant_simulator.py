@@ -47,7 +47,7 @@ from coil_deploy.ros.inputs import (TickInputs, bool_value, joint_values, status
                                     subscribe, tick_of, vector_values)
 from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
 from coil_deploy.ros.profiling import TickProfile
-from coil_deploy.ros.qos import node_lease, qos, topic_qos
+from coil_deploy.ros.qos import node_qos, qos
 from coil_deploy.ros.realtime import DeadlineLoop
 from coil_deploy.ros.runner import run_node
 
@@ -111,15 +111,13 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
                                f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
 
     def configure_endpoints(self) -> None:
-        def q(name):
-            return topic_qos(name, self.realtime, node_lease(self))
-        self.pub = {n: self.profile.timed(self.create_publisher(t, n, q(n)), n) for n, t in (
-            ('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
-            ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
-            ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray))}
+        outputs = [('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),
+                   ('/plant/contact_force', WrenchStamped), ('/plant/tip_position', PointStamped),
+                   ('/visualization/markers', MarkerArray), ('/diagnostics', DiagnosticArray)]
         if not self.realtime:
-            self.pub['/clock'] = self.profile.timed(self.create_publisher(Clock, '/clock',
-                                                                   q('/clock')), '/clock')
+            outputs.append(('/clock', Clock))
+        self.pub = {n: self.profile.timed(self.create_publisher(t, n, node_qos(self, n)), n)
+                    for n, t in outputs}
         subscribe(self, '/catheter/tendon_torque_cmd', self._on_torque)
         subscribe(self, '/catheter/base_velocity_cmd', self._on_wdot)
         subscribe(self, '/coil/injection_rate_cmd', self._on_injection)

@@ -32,7 +32,7 @@ from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_
 from coil_deploy.bag.encoders import encode
 from coil_deploy.ros.inputs import TickInputs, joint_values, subscribe, vector_values
 from coil_deploy.ros.runner import run_node
-from coil_deploy.ros.qos import node_lease, topic_qos
+from coil_deploy.ros.qos import node_lease, node_qos
 from coil_deploy.ros.control_node import ControlNode
 from coil_deploy.contract.topics import ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S
 
@@ -88,8 +88,6 @@ class SafetySupervisorNode(ControlNode):
 
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
-        def q(name):
-            return topic_qos(name, self.realtime, node_lease(self))
         for topic, cb in (('/fbg/joint_states', self._on_fbg),
                           ('/fluoro/base_displacement', self._on_fluoro),
                           ('/coil/growth', self._on_growth),
@@ -103,8 +101,9 @@ class SafetySupervisorNode(ControlNode):
         # the joint controller's dropped its samples and starved the lockstep)
         subscribe(self, '/diagnostics', self._on_diagnostics)
         self.pub_status = self.create_publisher(DiagnosticArray, '/safety/status',
-                                                q('/safety/status'))
-        self.pub_break = self.create_publisher(Bool, '/safety/break', q('/safety/break'))
+                                                node_qos(self, '/safety/status'))
+        self.pub_break = self.create_publisher(Bool, '/safety/break',
+                                               node_qos(self, '/safety/break'))
         self.create_service(Trigger, '/safety/reset', self._on_reset)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._realtime_watch if self.realtime else self._watchdog,

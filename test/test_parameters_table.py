@@ -5,11 +5,17 @@ missing file are refused at start-up with a message naming node, parameter, valu
 range (a table-driven test over all declared parameters)".
 
 In-process (one rclpy context for the module): for every node of NODE_NAMES and every
-spec of specs_for(node), the real node class is constructed with a parameter override
-that is out of range (where the spec has a range: low/high, choices, array length or
-element range; a bool or a free string has none, so no such case is made for it) and
-with one of a wrong type; ScenarioError must name node, parameter, the value given and
-spec.range_text().
+spec of specs_for(node), the node's declarations (ros/parameters.py
+declare_scenario_parameters, which each node class calls first in its constructor, on an
+rclpy node of the node's name) are made with a parameter override that is out of range
+(where the spec has a range: low/high, choices, array length or element range; a bool or
+a free string has none, so no such case is made for it) and with one of a wrong type;
+ScenarioError must name node, parameter, the value given and spec.range_text(). The real
+node classes are built for the first cases of each node (the same message) and with the
+defaults (they declare exactly their table entries). (Building the real class, a
+lifecycle node with its services, for each of the 1,500 cases took 160 s here, and rclpy
+leaks about 120 kB of native memory per node built and destroyed, each one slower than
+the one before: 13 ms at first, 69 ms after 600.)
 
 Process-level, per executable (the console scripts of the venv): a --params-file that
 does not exist, one that is not valid YAML and one that ROS 2 cannot use must each give
@@ -201,16 +207,29 @@ def _destroy_partial(exc: BaseException) -> None:
         tb = tb.tb_next
 
 
-def refusal(ctx, node: str, name: str, value) -> str | None:
-    """Build ``node`` with parameter ``name`` = value; the ScenarioError message, or None
-    if the node started."""
+def refusal(ctx, node: str, name: str, value, real: bool = False) -> str | None:
+    """Declare ``node``'s parameters with ``name`` = value, on an rclpy node of that name
+    (``real``: build the node class); the ScenarioError message, or None if accepted."""
+    from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from coil_deploy.ros.parameters import declare_scenario_parameters
+    overrides = [Parameter(name, value=value)]
+    if real:
+        try:
+            built = node_class(node)(context=ctx, parameter_overrides=overrides)
+        except ScenarioError as exc:
+            _destroy_partial(exc)
+            return str(exc)
+        built.destroy_node()
+        return None
+    bare = Node(node, context=ctx, parameter_overrides=overrides,
+                start_parameter_services=False, enable_rosout=False)
     try:
-        built = node_class(node)(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+        declare_scenario_parameters(bare, node)
     except ScenarioError as exc:
-        _destroy_partial(exc)
         return str(exc)
-    built.destroy_node()
+    finally:
+        bare.destroy_node()
     return None
 
 
@@ -231,6 +250,19 @@ def test_out_of_range_value_is_refused(ros_context, case):
 @pytest.mark.parametrize('case', TYPE_CASES, ids=[c.id for c in TYPE_CASES])
 def test_wrong_type_is_refused(ros_context, case):
     check_message(case, refusal(ros_context, case.node, case.spec.name, case.value))
+
+
+def _first_cases(cases: list[Case]) -> list[Case]:
+    return [next(c for c in cases if c.node == n) for n in NODE_NAMES
+            if any(c.node == n for c in cases)]
+
+
+@pytest.mark.parametrize('case', _first_cases(RANGE_CASES) + _first_cases(TYPE_CASES),
+                         ids=lambda c: c.id)
+def test_the_node_class_refuses_as_its_declarations_do(ros_context, case):
+    message = refusal(ros_context, case.node, case.spec.name, case.value, real=True)
+    check_message(case, message)
+    assert message == refusal(ros_context, case.node, case.spec.name, case.value)
 
 
 @pytest.mark.parametrize('node', NODE_NAMES)

@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 
 from coil_deploy.core.loop.simulation import NodeSet
-from coil_deploy.core.loop.steps import (DELTA_W, DIAGNOSTICS, FBG, FLUORO, GROWTH, INJECTION,
-                                         MARKERS, REGION, STATUS, TIP_TARGET, TORQUE, WDOT)
+from coil_deploy.core.loop.steps import (BREAK, DELTA_W, DIAGNOSTICS, FBG, FLUORO,
+                                         FORCE_ESTIMATE, GROWTH, INJECTION, MARKERS, REGION,
+                                         STATUS, TIP_TARGET, TORQUE, WDOT)
 from coil_deploy.core.params.table import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,3 +90,36 @@ def test_base_stands_still_without_sensors_and_on_a_break(nodes):
     assert moving[WDOT] != 0.0 and math.isfinite(moving[DELTA_W])
     assert b.step(k + P, {FLUORO: 0.003, TIP_TARGET: target, STATUS: True})[WDOT] == 0.0
     assert b.step(0, {FLUORO: 0.0})[REGION]                   # C_join's vertices
+
+
+def test_supervisor_holds_a_lost_nodes_newest_output_and_needs_the_sensors_only(nodes):
+    sup, P = nodes.supervisor_step, nodes.period
+    k = 5 * P
+    required = dict(sup.requirements(k))
+    assert required[TORQUE] == 4 * P and required[WDOT] == 4 * P
+    # every output of the tick before is passed when present, else the newest
+    assert dict(sup.held(k)) == {GROWTH: 4 * P, TORQUE: 4 * P, WDOT: 4 * P,
+                                 INJECTION: 4 * P, FORCE_ESTIMATE: 4 * P}
+    assert sup.held(0) == []
+    sup.lost(['wdot'], 'heartbeat_lost: no wdot')
+    assert set(dict(sup.requirements(k))) == {FBG, FLUORO} & set(required)
+    assert dict(sup.held(k))[WDOT] == 4 * P
+
+
+def test_supervisor_realtime_verdicts_use_the_samples_time_and_count_their_own_ticks(nodes):
+    sup = nodes.supervisor_step
+    assert sup.step_newest(0, 1.0, {FBG: (0.1, 0.1)}) == {}          # no w yet: no verdict
+    inputs = {FBG: (0.1, 0.1), FLUORO: 0.0}
+    first = sup.step_newest(0, 12.5, inputs)
+    assert first == {STATUS: (False, '')}
+    assert sup.last_inputs.t == 12.5 and sup.count == 1
+    # the periodic status every diag_every-th verdict, whatever the driver's k
+    given = [DIAGNOSTICS in sup.step_newest(99, 12.5 + 0.002 * i, inputs)
+             for i in range(1, 2 * sup.diag_every)]
+    assert [i + 2 for i, d in enumerate(given) if d] == [sup.diag_every, 2 * sup.diag_every]
+    assert sup.count == 2 * sup.diag_every
+    # a verdict outside a sample (a break decided by a watch) counts as one too
+    sup.supervisor.force_break(12.503, 'sensor_stale: test')
+    now = sup.verdict_now()
+    assert now[STATUS] == (True, 'sensor_stale: test') and now[BREAK] is True
+    assert sup.count == 2 * sup.diag_every + 1

@@ -19,6 +19,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock as RosClock, ClockType
 
+from coil_deploy.core.params.views import params
 from coil_deploy.contract import wire
 from coil_deploy.contract.topics import BOND_ORCHESTRATOR, BOND_PLANT
 from coil_deploy.ros.bond import BondServer, BondWatch
@@ -44,6 +45,7 @@ class ControlNode(ManagedNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__(self.node_name, **node_kwargs)
         self.values = declare_scenario_parameters(self, self.node_name)
+        self.p = params(self.values)          # typed, frozen (core/params/views.py)
         self.realtime = declare_mode(self)
         self.sched = Schedule.from_values(self.values)
         self.P = self.sched.period
@@ -51,14 +53,14 @@ class ControlNode(ManagedNode):
         self.status = TickInputs()          # supervisor verdict by tick
         self.broken_latched = False
         self.next_tick = 0                  # the next control tick to compute
-        h = self.values['sim.time_step']
-        self.end_tick = self._ceil(int(round(self.values['scenario.duration'] / h)))
-        self.post_break_ticks = int(round(self.values['sim.post_break_duration'] / h))
+        h = self.p.sim.time_step
+        self.end_tick = self._ceil(int(round(self.p.scenario.duration / h)))
+        self.post_break_ticks = int(round(self.p.sim.post_break_duration / h))
         self.break_tick = None
         self.done: dict[int, list] = {}
         self._early_diagnostics: list = []
         self.diag_every = max(1, int(round(DIAGNOSTICS_PERIOD_S / (self.P * self.sched.h))))
-        self.stall_recovery = self.values['lockstep.stall_recovery']
+        self.stall_recovery = self.p.lockstep.stall_recovery
         self._progress_wall = time.monotonic()
 
     def configure_endpoints(self) -> None:
@@ -81,7 +83,7 @@ class ControlNode(ManagedNode):
         if not self.realtime:
             self.create_timer(self.stall_recovery / 4, self._check_stall, clock=steady)
         elif not self.event_driven:
-            self.create_timer(1.0 / self.values['control.rate'], self._realtime_tick,
+            self.create_timer(1.0 / self.p.control.rate, self._realtime_tick,
                               clock=steady)
 
     def _ceil(self, tick: int) -> int:

@@ -33,12 +33,12 @@ class RealtimeDriving:
         """The loop thread: SCHED_FIFO at realtime.priority (if set and allowed), then
         physics on the absolute 1 ms grid from t_wall0 until the procedure ends."""
         from coil_deploy.ros.realtime import configure_thread, warning_once
-        v = self.values
-        cpu, priority = v['realtime.cpu'], v['realtime.priority']
+        p = self.p
+        cpu, priority = p.realtime.cpu, p.realtime.priority
         # one above every node's executor: this loop alone has a deadline every 1 ms, and
         # a FIFO thread is not preempted by others of its own priority
         setup = configure_thread(min(99, priority + 1) if priority else 0,
-                                 () if cpu < 0 else (cpu,), lock=v['realtime.lock_memory'])
+                                 () if cpu < 0 else (cpu,), lock=p.realtime.lock_memory)
         # the executor thread's callbacks hand the GIL over within 0.2 ms, not 5 ms
         import sys
         sys.setswitchinterval(2e-4)

@@ -14,13 +14,14 @@ bag/encoders.py) and drives it:
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 from coil_deploy.bag.encoders import encode
 from coil_deploy.bag.markers import RclpyBackend
 from coil_deploy.contract.topics import BASE_JOINT, BY_NAME, FBG_JOINTS
-from coil_deploy.core.loop.steps import DIAGNOSTICS, FBG, FLUORO, GROWTH, INJECTION, STATUS, \
-    TIP_TARGET
+from coil_deploy.core.loop.steps import DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH, \
+    INJECTION, STATUS, TIP_TARGET, TORQUE, WDOT
 from coil_deploy.ros.inputs import (TickInputs, joint_values, message_class, subscribe, vector_values)
 from coil_deploy.ros.qos import node_qos
 from coil_deploy.ros.control_node import ControlNode
@@ -33,6 +34,10 @@ DECODERS: dict[str, Callable[[bytes], tuple[int, Any]]] = {
                                                                   ('coil_helix_length',))),
     TIP_TARGET: lambda data: (lambda ns, v: (ns, (v[0], v[1])))(*vector_values(data, 3)),
     INJECTION: lambda data: (lambda ns, v: (ns, v[0]))(*vector_values(data, 6)),
+    WDOT: lambda data: (lambda ns, v: (ns, v[0]))(*vector_values(data, 6)),
+    TORQUE: lambda data: joint_values(data, FBG_JOINTS, field=4),
+    FORCE_ESTIMATE: lambda data: (lambda ns, f: (ns, -math.hypot(f[0], f[1])))(
+        *vector_values(data, 6)),
 }
 
 
@@ -43,6 +48,9 @@ class StepNode(ControlNode):
     inputs: tuple[str, ...] = ()
     outputs: tuple[str, ...] = ()
     trigger: str | None = None
+    # realtime, triggered: outputs carry the answered sample's stamp (the plant measures
+    # sensor-to-command latency on it), or, False, the time they were computed
+    stamp_with_sample = True
 
     def __init__(self, **node_kwargs) -> None:
         self.event_driven = self.trigger is not None
@@ -56,7 +64,7 @@ class StepNode(ControlNode):
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
         for topic in self.inputs:
-            subscribe(self, topic, self._receiver(topic))
+            subscribe(self, topic, self._receiver(topic), self.liveliness_callback(topic))
         self.pubs = {topic: self.pub_diag if topic == DIAGNOSTICS else self.create_publisher(
             message_class(BY_NAME[topic].type), topic, node_qos(self, topic))
             for topic in self.outputs}
@@ -64,11 +72,19 @@ class StepNode(ControlNode):
     def make_step(self, values):
         raise NotImplementedError
 
+    def liveliness_callback(self, topic: str):
+        """``callback(topic, event)`` for the liveliness of ``topic``'s writers, or None."""
+        return None
+
+    def on_sample(self, topic: str, ns: int, payload) -> None:
+        """Every decoded sample on arrival, before it is kept (the supervisor's checks)."""
+
     def _receiver(self, topic: str):
         decode = DECODERS[topic]
 
         def receive(data: bytes) -> None:
             ns, payload = decode(data)
+            self.on_sample(topic, ns, payload)
             self.stores[topic].put(self.tick_ns(ns), payload)
             self.on_input()
             if topic == self.trigger:
@@ -80,6 +96,10 @@ class StepNode(ControlNode):
 
     def compute(self, k: int, ns: int) -> list:
         inputs = {topic: store.get(tick) for topic, store, tick in self.requirements(k)}
+        for topic, tick in self.step.held(k):
+            store = self.stores[topic]
+            value = store.get(tick)
+            inputs[topic] = value if value is not None else store.latest()
         return self._encoded(ns, self.step.step(k, inputs))
 
     def compute_realtime(self, ns: int) -> list:
@@ -87,7 +107,8 @@ class StepNode(ControlNode):
             tick = self.stores[self.trigger].latest_tick
             if tick is None:
                 return []
-            ns = tick * self.h_ns                   # the sample these outputs answer
+            if self.stamp_with_sample:
+                ns = tick * self.h_ns               # the sample these outputs answer
         else:
             if self.status.latest_tick is None:
                 return []                           # the procedure has not started
@@ -96,7 +117,8 @@ class StepNode(ControlNode):
         inputs = {topic: store.latest() for topic, store in self.stores.items()
                   if store.latest_tick is not None}
         inputs[STATUS] = self.broken_before(0)
-        return self._encoded(ns, self.step.step(tick - self._origin, inputs))
+        return self._encoded(ns, self.step.step_newest(tick - self._origin, tick * self.sched.h,
+                                                       inputs))
 
     def _encoded(self, ns: int, outputs: dict[str, Any]) -> list:
         return [(self.pubs[topic], encode(topic, ns, payload, self.backend))

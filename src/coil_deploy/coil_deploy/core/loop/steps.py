@@ -12,8 +12,10 @@ Lockstep data flow at control tick k (P physics ticks per control tick): the pla
 newest sensor samples published by k, the other nodes' outputs of k - P (initial values
 at k = 0), the supervisor's verdict of k - P (no break at k = 0).
 
-Realtime drivers call the same ``step`` with the newest inputs (``latest``) and k the
-tick of the sample being answered (joint, base) or of the wall time (timer nodes).
+Realtime drivers call ``step_newest`` with the newest inputs and k the tick of the
+sample being answered (joint, base) or of the wall time (timer nodes); it is ``step`` for
+every step but the supervisor's, whose rules need the time the sample was taken.
+A step may also name inputs it ``held``: taken when they arrived, else the newest.
 
 Payloads (what the per-topic encoders of bag/encoders.py turn into messages):
 
@@ -142,8 +144,16 @@ class Step:
     def requirements(self, k: int) -> list[tuple[str, int]]:
         raise NotImplementedError
 
+    def held(self, k: int) -> list[tuple[str, int]]:
+        """Inputs passed when present at that tick, else the newest (none by default)."""
+        return []
+
     def step(self, k: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
         raise NotImplementedError
+
+    def step_newest(self, k: int, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        """Realtime: tick k on the newest inputs, the answered sample taken at ``t`` s."""
+        return self.step(k, inputs)
 
     def diagnostics(self, level: int, message: str, values=()) -> list:
         return [status_entry(self.name, level, message, values)]
@@ -321,6 +331,10 @@ class SupervisorStep(Step):
     """
 
     name = 'safety_supervisor'
+    # the inputs' names in its verdicts (a lost node: 'heartbeat_lost: no wdot ...')
+    NAMES = {FBG: 'fbg', FLUORO: 'fluoro', GROWTH: 'growth', TORQUE: 'torque', WDOT: 'wdot',
+             INJECTION: 'injection', FORCE_ESTIMATE: 'force_estimate'}
+    OUTPUTS = (GROWTH, TORQUE, WDOT, INJECTION, FORCE_ESTIMATE)    # the nodes' it reads
 
     def __init__(self, schedule: Schedule, supervisor: Supervisor, t_c0: float) -> None:
         super().__init__(schedule)
@@ -329,6 +343,7 @@ class SupervisorStep(Step):
         self.lost_reason = ''
         self.announced = False               # the break has gone out on /safety/break
         self.last_inputs: SupervisorInputs | None = None
+        self.count = 0                       # realtime: verdicts given (its periodic ones)
 
     def requirements(self, k: int) -> list[tuple[str, int]]:
         s, prev = self.schedule, self.previous(k)
@@ -338,6 +353,11 @@ class SupervisorStep(Step):
             if s.sensors_at(prev):
                 need.append((FORCE_ESTIMATE, prev))
         return need
+
+    def held(self, k: int) -> list[tuple[str, int]]:
+        """The outputs of tick k - P, or a lost node's newest ones."""
+        prev = self.previous(k)
+        return [] if prev is None else [(topic, prev) for topic in self.OUTPUTS]
 
     def sample(self, topic: str, stamp: float, values, t: float,
                wall: float | None = None) -> bool:
@@ -379,6 +399,21 @@ class SupervisorStep(Step):
         else:
             state = self.supervisor.state
         return self.verdict(k, state)
+
+    def step_newest(self, k: int, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        """Realtime: the rules on the newest inputs, ``t`` the newest FBG sample's stamp
+        (the storage watch differentiates the bends over it; arrivals are irregular);
+        staleness is judged on wall time by the carrier (Supervisor.stale)."""
+        if inputs.get(FBG) is None or inputs.get(FLUORO) is None:
+            return {}
+        self.last_inputs = self.inputs_at(t, inputs)
+        return self.verdict_now(self.supervisor.update(self.last_inputs))
+
+    def verdict_now(self, state=None) -> dict[str, Any]:
+        """Realtime: a verdict now (``state``: the supervisor's present one by default)."""
+        self.count += 1
+        return self.verdict(self.count * self.schedule.period,
+                            self.supervisor.state if state is None else state)
 
     def verdict(self, k: int, state) -> dict[str, Any]:
         """/safety/status every tick; /safety/break and the reason on /diagnostics once

@@ -58,7 +58,9 @@ class Params:
 def params(values: Mapping[str, Any]) -> Params:
     """The typed view of validated ``values`` ({dotted name: value}). A node's values hold
     the parameters it declares; one it does not declare reads None (a group none of whose
-    parameters it declares is an AttributeError)."""
+    parameters it declares is an AttributeError). A view passed in is returned as it is."""
+    if isinstance(values, Params):
+        return values
     by_group: dict[str, dict[str, Any]] = {}
     for spec in SPECS:
         if spec.name not in values:

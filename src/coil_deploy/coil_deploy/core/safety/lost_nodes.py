@@ -95,3 +95,17 @@ class LostNodeJudge:
             return None
         since = max(self.policy.silent_for(names[m.split('@')[0]], now) for m in found)
         return NodeLoss(tuple(found), since)
+
+
+def lost_text(names: Sequence[str], t: float | None = None, waited: float | None = None,
+              since: float | None = None, how: str | None = None, lease: float = 0.0
+              ) -> str:
+    """The break reason for lost outputs ``names``: of the tick at ``t`` s (lockstep),
+    found by the watchdog after ``waited`` s, by the bond (``how``) or by the lease
+    (neither); ``since``: s since the last message."""
+    when = '' if t is None else f' for t = {t:.3f} s'
+    how = how or (f'its writer lost liveliness (lease {lease * 1e3:.0f} ms)'
+                  if waited is None else f'within {waited * 1e3:.0f} ms')
+    if since is not None:
+        how += f', {since * 1e3:.0f} ms after its last message'
+    return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'

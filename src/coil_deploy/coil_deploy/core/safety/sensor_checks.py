@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from coil_deploy.core.params.views import params
+
 # A re-sent sample (same stamp, same values as one of the last RECENT samples: the plant
 # repeats a tick's samples when the lockstep stalls) is harmless; more copies of one sample
 # than the plant may re-send (resends_allowed, plus one for a duplicate on the way) are a
@@ -147,22 +149,22 @@ def resends_allowed(values) -> int:
     that is the watchdog's), at least 2 (2 x stall_recovery <= heartbeat_timeout is checked
     at load). Copies are counted, not timed: a delivery stall hands the supervisor several
     re-sends at once (seen in a soak: 4 copies within 100 ms of each other)."""
-    return max(2, int(values['supervisor.heartbeat_timeout'] / values['lockstep.stall_recovery']
-                      + 1e-9))
+    p = params(values)
+    return max(2, int(p.supervisor.heartbeat_timeout / p.lockstep.stall_recovery + 1e-9))
 
 
 def limits_from_values(values, topic: str) -> StreamLimits:
     """The limits of /fbg/joint_states or /fluoro/base_displacement from the parameters."""
-    v = values
+    v = params(values)                    # typed (core/params/views.py)
     copies = resends_allowed(v) + 1        # (+1: a duplicate on the way is no burst)
     if topic == '/fbg/joint_states':
-        return StreamLimits(topic, ('dq1', 'dq2'), math.pi, v['supervisor.max_bend_jump'],
-                            0.5 / v['sensors.fbg_rate'], v['supervisor.sensor_timeout'],
+        return StreamLimits(topic, ('dq1', 'dq2'), math.pi, v.supervisor.max_bend_jump,
+                            0.5 / v.sensors.fbg_rate, v.supervisor.sensor_timeout,
                             copies)
     if topic == '/fluoro/base_displacement':
-        return StreamLimits(topic, ('w',), v['supervisor.max_base_displacement'],
-                            v['supervisor.max_base_jump'], 0.5 / v['sensors.fluoro_rate'],
-                            v['supervisor.sensor_timeout'], copies)
+        return StreamLimits(topic, ('w',), v.supervisor.max_base_displacement,
+                            v.supervisor.max_base_jump, 0.5 / v.sensors.fluoro_rate,
+                            v.supervisor.sensor_timeout, copies)
     raise ValueError(f'no sensor limits for {topic}')
 
 

@@ -77,6 +77,7 @@ from itertools import islice
 from operator import mul, sub
 
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.params.views import params
 
 NOISE_SIGMAS = 4.5      # Z of (S10): Z (sd_t + sd_a) >= Z sqrt(2) sd of the difference of two
                         # fit errors: P(false rise) <= Phi_c(6.36) = 1e-10 per compared pair
@@ -327,12 +328,12 @@ def storage_options(values, realtime: bool = False) -> tuple[tuple[str, float], 
     tau_d = 1 / control.rate (the command is held for one control period) + the FBG
     latency, and in realtime + ``supervisor.storage_delay`` (transport, stalls);
     the fit spans ``supervisor.storage_window`` s of FBG samples (at least 3 samples)."""
-    v = values
-    rate = min(v['sensors.fbg_rate'], v['control.rate'])    # samples the supervisor sees
-    delay = 1.0 / v['control.rate'] + v['sensors.fbg_latency']
+    v = params(values)                    # typed (core/params/views.py)
+    rate = min(v.sensors.fbg_rate, v.control.rate)    # samples the supervisor sees
+    delay = 1.0 / v.control.rate + v.sensors.fbg_latency
     if realtime:
-        delay += v['supervisor.storage_delay']
-    window = max(3, 1 + int(round(v['supervisor.storage_window'] * rate)))
-    return (('noise', v['supervisor.storage_fbg_noise']),
-            ('mismatch', v['supervisor.storage_model_mismatch']), ('delay', delay),
+        delay += v.supervisor.storage_delay
+    window = max(3, 1 + int(round(v.supervisor.storage_window * rate)))
+    return (('noise', v.supervisor.storage_fbg_noise),
+            ('mismatch', v.supervisor.storage_model_mismatch), ('delay', delay),
             ('window', window))

@@ -18,6 +18,7 @@ from coil_deploy.core.control.joint import target_tip
 from coil_deploy.core.model.kinematics import (IKResult, exact_key, inverse_kinematics,
                                                tip_position)
 from coil_deploy.core.model.catheter import Model
+from coil_deploy.core.params.views import params
 from coil_deploy.core.safety.sensor_checks import SensorStream, StreamLimits, limits_from_values
 from coil_deploy.core.safety.storage import StorageMonitor, storage_options
 
@@ -291,18 +292,18 @@ class Supervisor:
 def supervisor_from_values(values, model: Model, region: FeasibleRegion,
                            realtime: bool = False) -> Supervisor:
     """The supervisor of a parameter view (the node's and the in-process simulation's)."""
-    v = values
-    watch = v['supervisor.storage_watch']
+    v = params(values)                    # typed (core/params/views.py)
+    watch = v.supervisor.storage_watch
     storage = watch == 'always' or (watch == 'lockstep' and not realtime)
-    limits = Limits(max_torque=v['supervisor.max_torque'],
-                    max_base_speed=v['supervisor.max_base_speed'],
-                    max_injection_rate=v['supervisor.max_injection_rate'],
-                    storage_rise=v['supervisor.storage_rise'] if storage else math.inf,
-                    storage_target_tolerance=v['supervisor.storage_target_tolerance'],
+    limits = Limits(max_torque=v.supervisor.max_torque,
+                    max_base_speed=v.supervisor.max_base_speed,
+                    max_injection_rate=v.supervisor.max_injection_rate,
+                    storage_rise=v.supervisor.storage_rise if storage else math.inf,
+                    storage_target_tolerance=v.supervisor.storage_target_tolerance,
                     storage_options=storage_options(v, realtime),
                     fbg=limits_from_values(v, '/fbg/joint_states'),
                     fluoro=limits_from_values(v, '/fluoro/base_displacement'))
-    return Supervisor(model, region, v['force.target'], v['force.max'],
-                      v['supervisor.force_margin'], v['supervisor.bend_tolerance'],
-                      v['supervisor.break_on_unreachable'],
-                      v['supervisor.enforce_target_limits'], limits)
+    return Supervisor(model, region, v.force.target, v.force.max,
+                      v.supervisor.force_margin, v.supervisor.bend_tolerance,
+                      v.supervisor.break_on_unreachable,
+                      v.supervisor.enforce_target_limits, limits)

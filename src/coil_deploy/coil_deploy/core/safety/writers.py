@@ -26,6 +26,7 @@ seconds. Usage::
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
@@ -301,3 +302,51 @@ class WriterIdentity:
         else:
             inp.dropped += 1
         return verdict
+
+
+class RemoteFindings:
+    """The other nodes' writer findings, from their '<node>/writers' statuses on
+    /diagnostics: which nodes see a foreign writer now (a reset is refused while one
+    does), and what the supervisor does with a new finding. A node's own participant may
+    discover an intruder long before the supervisor's (measured: > 1 s later, or never)."""
+
+    UNKNOWN = re.compile(r'an unknown writer \(GID ([0-9a-f]+)\)')
+
+    def __init__(self, own: str) -> None:
+        self.own = own
+        self.present: dict[str, bool] = {}      # node -> it sees a foreign writer now
+
+    def status(self, name: str, message: str, values: Mapping[str, str], broken: bool,
+               reason: str) -> tuple[str, str] | None:
+        """One status of another node: ('break', text) a finding to break with;
+        ('amend', reason) the break's reason with the intruder its GID stood for named
+        (the node's graph knew it); None: nothing to do."""
+        node = name[:-len('/writers')]
+        if not name.endswith('/writers') or node == self.own:
+            return None
+        self.present[node] = values.get('writers_foreign_present', '0') != '0' \
+            or values.get('code') == FOREIGN_PUBLISHER
+        if values.get('code') != FOREIGN_PUBLISHER:
+            return None
+        if not broken:
+            return 'break', f"{message.split(': it is ')[0]} (seen by {node})"
+        m = self.UNKNOWN.search(reason)
+        intruder = values.get('intruder', '')
+        if m and m.group(1) in intruder and not intruder.startswith('an unknown'):
+            return 'amend', reason.replace(m.group(0), f'{intruder} (named by {node})', 1)
+        return None
+
+    def seen_by(self) -> list[str]:
+        return sorted(n for n, present in self.present.items() if present)
+
+
+def reset_refusal(local: Sequence[Writer], seen_by: Sequence[str], reason: str
+                  ) -> str | None:
+    """Why /safety/reset must keep the break while a foreign writer is present (``local``:
+    on this node's inputs; ``seen_by``: other nodes that see one), None if none is."""
+    head = 'break kept: foreign_publisher: a writer the wiring does not allow is '
+    if local:
+        return head + 'present: ' + '; '.join(f'{w.topic}: {w.describe()}' for w in local)
+    if seen_by:
+        return head + f'still present (seen by {", ".join(seen_by)}): {reason}'
+    return None

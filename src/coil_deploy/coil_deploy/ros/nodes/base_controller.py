@@ -25,7 +25,7 @@ class BaseControllerNode(StepNode):
 
     def make_step(self, values) -> BaseStep:
         model = model_from_values(values)
-        region = FeasibleRegion(model, values['base.centre_line_cuts'])
+        region = FeasibleRegion(model, self.p.base.centre_line_cuts)
         max_rate = max_growth_rate(values, profile_for_node(values, self.node_name))
         core = base_controller_from_values(values, model, region, max_rate)
         self.get_logger().info(f'beta = {core.beta:.6g} m/s (beta* = '

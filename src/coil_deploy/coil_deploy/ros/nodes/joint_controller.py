@@ -25,18 +25,19 @@ class JointControllerNode(StepNode):
     trigger = FBG               # realtime: one command per FBG sample
 
     def make_step(self, v) -> JointStep:
+        p = self.p
         model = model_from_values(v)
         # Start-up check of errata 12: K + dg/dq positive definite at the first target
-        x, y = target_tip(model, v['force.target'], v['growth.initial_helix_length'],
-                          v['initial.base_displacement'])
-        ik = inverse_kinematics(model, x, y, v['initial.base_displacement'])
+        x, y = target_tip(model, p.force.target, p.growth.initial_helix_length,
+                          p.initial.base_displacement)
+        ik = inverse_kinematics(model, x, y, p.initial.base_displacement)
         lo, hi = stiffness_check(model, ik.q1, ik.q2)
         self.get_logger().info(f'K + dg/dq at q*(0): eigenvalues {lo:.4f}, {hi:.4f} '
                                + ('(positive definite)' if lo > 0 else '(NOT positive '
                                   'definite: Theorem 3.1 does not hold)'))
         return JointStep(Schedule.from_values(v), model,
-                         JointController(model, v['force.target']),
-                         v['growth.initial_helix_length'])
+                         JointController(model, p.force.target),
+                         p.growth.initial_helix_length)
 
 
 def main(args=None) -> int:

@@ -23,6 +23,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 from rclpy.clock import Clock as RosClock, ClockType
+from coil_deploy.core.params.views import params
 from coil_deploy.ros.managed import ManagedNode
 from coil_deploy.ros.plant_lockstep import LockstepDriving
 from coil_deploy.ros.plant_realtime import RealtimeDriving
@@ -68,30 +69,31 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
                          '_on_stop', '_on_supervisor_liveliness'):
                 setattr(self, name, self._locked(getattr(self, name)))
         self.values = v
+        p = self.p = params(v)                # typed, frozen (core/params/views.py)
         self.model = model_from_values(v)
         self.plant = plant_from_values(v, self.model,
                                        growth_from_values(v, profile_for_node(v, NAME)))
         self.sched = Schedule.from_values(v)
         self.P = self.sched.period
         self.h_ns = self.sched.h_ns
-        self.region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
+        self.region = FeasibleRegion(self.model, p.base.centre_line_cuts)
         # the plant's logic under the lockstep contract (core/loop/steps.py)
-        h = v['sim.time_step']
+        h = p.sim.time_step
         self.step = PlantStep(self.sched, self.plant, self.region,
-                              int(round(v['scenario.duration'] / h)),
-                              int(round(v['sim.post_break_duration'] / h)))
+                              int(round(p.scenario.duration / h)),
+                              int(round(p.sim.post_break_duration / h)))
         self.backend = RclpyBackend()
         self._sent_tick = -1
         self._resends: dict[int, int] = {}     # tick -> re-sends of its samples
         self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
         # the dead-man switch's rules (core/safety/deadman.py)
         self.deadman = DeadmanSwitch(
-            LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence']),
-            v['supervisor.heartbeat_timeout'], ARM_TICKS * self.P, v['graph.liveliness_lease'],
+            LivenessPolicy(LIVELINESS_GRACE_S, p.supervisor.node_silence),
+            p.supervisor.heartbeat_timeout, ARM_TICKS * self.P, p.graph.liveliness_lease,
             self.realtime)
         self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
         self.held: set[int] = set()         # commands held after a break (lost nodes)
-        self.recorder_lag = int(round(v['sim.recorder_lag'] / self.sched.h))
+        self.recorder_lag = int(round(p.sim.recorder_lag / self.sched.h))
         self.recorded_tick = -1
         self.started = False
         self._first_tick_pending = False    # lockstep: tick 0 waits for matched readers
@@ -103,7 +105,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         self.last_status_wall = None
         self.verdicts = 0                   # /safety/status arrivals (realtime warm-up)
         self.profile = TickProfile()        # COIL_DEPLOY_PROFILE=1 (ros/profiling.py)
-        self.stall_recovery = v['lockstep.stall_recovery']
+        self.stall_recovery = p.lockstep.stall_recovery
         self.max_resends = resends_allowed(v)   # re-sends of one stalled tick
         self._wait_tick, self._wait_wall = -1, 0.0
         self.deadman_reason = ''

@@ -9,113 +9,90 @@ when no rule fails, and says which one does otherwise.
 
 from __future__ import annotations
 
-import math
-import re
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from rclpy.clock import Clock as RosClock, ClockType
 
-from coil_deploy.contract import wire
+from coil_deploy.contract import cdr, wire
+from coil_deploy.contract.topics import ARM_TICKS, LIVELINESS_GRACE_S
 from coil_deploy.core.control.constraints import FeasibleRegion
-from coil_deploy.core.model.catheter import model_from_values
-from coil_deploy.ros.bond import BondWatch
-from coil_deploy.core.safety.liveness import LivenessPolicy, LockstepWatchdog
-from coil_deploy.core.safety.lost_nodes import LostNodeJudge
-from coil_deploy.core.safety.sensor_checks import WatchStall
-from coil_deploy.core.safety.supervisor import supervisor_from_values
-from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
                                          INJECTION, STATUS, TORQUE, WDOT, SupervisorStep)
-from coil_deploy.bag.encoders import encode
-from coil_deploy.ros.inputs import TickInputs, joint_values, subscribe, vector_values
+from coil_deploy.core.model.catheter import model_from_values
+from coil_deploy.core.safety.liveness import LivenessPolicy, LockstepWatchdog
+from coil_deploy.core.safety.lost_nodes import LostNodeJudge, lost_text
+from coil_deploy.core.safety.sensor_checks import WatchStall
+from coil_deploy.core.safety.supervisor import supervisor_from_values
+from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, RemoteFindings, reset_refusal
+from coil_deploy.ros.bond import BondWatch
+from coil_deploy.ros.qos import node_lease
 from coil_deploy.ros.runner import run_node
-from coil_deploy.ros.qos import node_lease, node_qos
-from coil_deploy.ros.control_node import ControlNode
-from coil_deploy.contract.topics import ARM_TICKS, BASE_JOINT, FBG_JOINTS, LIVELINESS_GRACE_S
+from coil_deploy.ros.step_node import StepNode
 
 # The node outputs the supervisor watches (liveliness) and its names for them
 # (topics.LIVELY_TOPICS: one per node; the joint controller's force estimate comes from
 # the torque's process)
-WATCHED = {'/coil/growth': ('growth',), '/catheter/tendon_torque_cmd': ('torque',
-                                                                        'force_estimate'),
-           '/catheter/base_velocity_cmd': ('wdot',), '/coil/injection_rate_cmd': ('injection',)}
-
+WATCHED = {GROWTH: ('growth',), TORQUE: ('torque', 'force_estimate'), WDOT: ('wdot',),
+           INJECTION: ('injection',)}
 
 # The node that publishes each watched output (its process bond is named after it)
-WATCHED_NODES = {'/coil/growth': 'growth_estimator', '/catheter/tendon_torque_cmd':
-                 'joint_controller', '/catheter/base_velocity_cmd': 'base_controller',
-                 '/coil/injection_rate_cmd': 'operator_console'}
+WATCHED_NODES = {GROWTH: 'growth_estimator', TORQUE: 'joint_controller',
+                 WDOT: 'base_controller', INJECTION: 'operator_console'}
 
 
-class SafetySupervisorNode(ControlNode):
+class SafetySupervisorNode(StepNode):
     node_name = 'safety_supervisor'
-    event_driven = True        # realtime: one command per sensor sample
+    inputs = (FBG, FLUORO, GROWTH, TORQUE, WDOT, INJECTION, FORCE_ESTIMATE)
+    outputs = (STATUS, BREAK, DIAGNOSTICS)
+    trigger = FBG               # realtime: one verdict per FBG sample
+    stamp_with_sample = False   # realtime: a verdict carries the time it was given
+
+    def make_step(self, v) -> SupervisorStep:
+        p = self.p
+        self.model = model_from_values(v)
+        region = FeasibleRegion(self.model, p.base.centre_line_cuts)
+        self.core = supervisor_from_values(v, self.model, region, self.realtime)
+        return SupervisorStep(self.sched, self.core, p.growth.initial_helix_length)
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(**node_kwargs)
-        v = self.values
-        self.model = model_from_values(v)
-        region = FeasibleRegion(self.model, v['base.centre_line_cuts'])
-        self.core = supervisor_from_values(v, self.model, region, self.realtime)
-        # the logic of the verdict (core/loop/steps.py); this node adds the watchdogs
-        self.step = SupervisorStep(self.sched, self.core, v['growth.initial_helix_length'])
-        self.fbg, self.fluoro, self.growth = TickInputs(), TickInputs(), TickInputs()
-        self.torque, self.wdot, self.injection, self.force = (TickInputs() for _ in range(4))
-        # input topic -> (name in the watchdog's messages, store)
-        self.inputs = {FBG: ('fbg', self.fbg), FLUORO: ('fluoro', self.fluoro),
-                       GROWTH: ('growth', self.growth), TORQUE: ('torque', self.torque),
-                       WDOT: ('wdot', self.wdot), INJECTION: ('injection', self.injection),
-                       FORCE_ESTIMATE: ('force_estimate', self.force)}
-        self.heartbeat_timeout = v['supervisor.heartbeat_timeout']
+        p = self.p
+        self.heartbeat_timeout = p.supervisor.heartbeat_timeout
         # the lockstep hung-node rule (core/safety/liveness.py); this node feeds it
         self.watchdog = LockstepWatchdog(self.heartbeat_timeout,
-                                         v['supervisor.first_output_timeout'])
+                                         p.supervisor.first_output_timeout)
         self._verdict_wall = time.monotonic()
         # which watched node is lost: the rules (core/safety/lost_nodes.py)
         self.lost_nodes = LostNodeJudge(
-            LivenessPolicy(LIVELINESS_GRACE_S, v['supervisor.node_silence']), WATCHED,
+            LivenessPolicy(LIVELINESS_GRACE_S, p.supervisor.node_silence), WATCHED,
             self.heartbeat_timeout, ARM_TICKS * self.P, self.P, self.realtime)
         # the watched nodes' process bonds (ros/bond.py), by watched topic
         self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
         # realtime: a staleness verdict of a watch pass that ran more than half a sensor
         # timeout late is put off once (core/safety/sensor_checks.py WatchStall)
-        self.watch_stall = WatchStall(0.5 * v['supervisor.sensor_timeout'])
-        self.remote_foreign: dict[str, bool] = {}   # node -> it sees a foreign writer now
+        self.watch_stall = WatchStall(0.5 * p.supervisor.sensor_timeout)
+        self.remote = RemoteFindings(self.node_name)    # the other nodes' writer findings
 
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
-        for topic, cb in (('/fbg/joint_states', self._on_fbg),
-                          ('/fluoro/base_displacement', self._on_fluoro),
-                          ('/coil/growth', self._on_growth),
-                          ('/catheter/tendon_torque_cmd', self._on_torque),
-                          ('/catheter/base_velocity_cmd', self._on_wdot),
-                          ('/coil/injection_rate_cmd', self._on_injection),
-                          ('/contact/force_estimate', self._on_force)):
-            subscribe(self, topic, cb, self._on_liveliness if topic in WATCHED else None)
         # the other nodes' writer findings: a node whose participant discovered an
         # intruder first (measured: the supervisor's saw it > 1 s later, or never, while
         # the joint controller's dropped its samples and starved the lockstep)
+        from coil_deploy.ros.inputs import subscribe
         subscribe(self, '/diagnostics', self._on_diagnostics)
-        self.pub_status = self.create_publisher(DiagnosticArray, '/safety/status',
-                                                node_qos(self, '/safety/status'))
-        self.pub_break = self.create_publisher(Bool, '/safety/break',
-                                               node_qos(self, '/safety/break'))
         self.create_service(Trigger, '/safety/reset', self._on_reset)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._realtime_watch if self.realtime else self._watchdog,
                           clock=steady)
 
-    def activated(self) -> None:
-        self.pub_break.publish(wire.safety_break(False))     # latched: no break at start
-        super().activated()
+    def liveliness_callback(self, topic: str):
+        return self._on_liveliness if topic in WATCHED else None
 
-    def _put(self, store: TickInputs, ns: int, value) -> None:
-        store.put(self.tick_ns(ns), value)
-        self.on_input()
+    def activated(self) -> None:
+        self.pubs[BREAK].publish(wire.safety_break(False))     # latched: no break at start
+        super().activated()
 
     def _now_t(self) -> float:
         """The time a break decided now is stamped with: the control tick whose verdict
@@ -124,29 +101,20 @@ class SafetySupervisorNode(ControlNode):
             return self.get_clock().now().nanoseconds * 1e-9
         return self.next_tick * self.sched.h
 
-    def _check_sample(self, topic: str, ns: int, values) -> None:
-        """Every sample, whoever sent it, is checked on arrival (core.sensor_checks)."""
-        broke = self.step.sample(topic, ns * 1e-9, values, self._now_t(),
-                                 time.monotonic() if self.realtime else None)
+    def on_sample(self, topic: str, ns: int, payload) -> None:
+        """Every sensor sample, whoever sent it, is checked on arrival
+        (core/safety/sensor_checks.py); malformed ones decode as NaN and break."""
+        if topic not in (FBG, FLUORO):
+            return
+        broke = self.step.sample(topic, ns * 1e-9, payload if topic == FBG else (payload,),
+                                 self._now_t(), time.monotonic() if self.realtime else None)
         if self.realtime and broke:
             self._publish_now()
 
-    def _on_fbg(self, data: bytes) -> None:
-        ns, bends = joint_values(data, FBG_JOINTS)               # malformed: NaN, breaks
-        self._check_sample('/fbg/joint_states', ns, bends)
-        self._put(self.fbg, ns, bends)
-        self.realtime_input()
-
-    def _on_fluoro(self, data: bytes) -> None:
-        ns, (w,) = joint_values(data, (BASE_JOINT,))
-        self._check_sample('/fluoro/base_displacement', ns, (w,))
-        self._put(self.fluoro, ns, w)
-
     def _publish_now(self) -> None:
         """Realtime: a break decided outside a sensor callback goes out at once."""
-        self.count = getattr(self, 'count', 0) + 1
-        self._publish(self._verdict(self.get_clock().now().nanoseconds, self.core.state,
-                                    self.count * self.P))
+        self._publish(self._encoded(self.get_clock().now().nanoseconds,
+                                    self.step.verdict_now()))
 
     def _realtime_watch(self) -> None:
         """Realtime: a sensor stream silent for longer than supervisor.sensor_timeout
@@ -213,29 +181,6 @@ class SafetySupervisorNode(ControlNode):
             self.core.force_break(self._now_t(), text)
             self._publish_now()
 
-    def _on_growth(self, data: bytes) -> None:
-        ns, (t_c,) = joint_values(data, ('coil_helix_length',))
-        self._put(self.growth, ns, t_c)
-
-    def _on_torque(self, data: bytes) -> None:
-        self._put(self.torque, *joint_values(data, FBG_JOINTS, field=4))
-
-    def _on_wdot(self, data: bytes) -> None:
-        ns, v = vector_values(data, 6)
-        self._put(self.wdot, ns, v[0])
-
-    def _on_injection(self, data: bytes) -> None:
-        ns, v = vector_values(data, 6)
-        self._put(self.injection, ns, v[0])
-
-    def _on_force(self, data: bytes) -> None:
-        ns, f = vector_values(data, 6)
-        self._put(self.force, ns, -math.hypot(f[0], f[1]))
-
-    def requirements(self, k: int) -> list:
-        return [(self.inputs[topic][0], self.inputs[topic][1], tick)
-                for topic, tick in self.step.requirements(k)]
-
     def _watchdog(self) -> None:
         """Lockstep heartbeat check (steady clock): the plant's sensors of the tick have
         arrived but a node's output of the tick before has not, for longer than the
@@ -265,31 +210,27 @@ class SafetySupervisorNode(ControlNode):
         prev = k - self.P
         state = self.core.force_break(prev * s.h, self.step.lost_reason)
         outputs = self._verdict(prev * s.h_ns, state, prev)
-        given = [d for p, d in self.done.get(prev, []) if p is self.pub_status]
-        if given != [d for p, d in outputs if p is self.pub_status]:
+        status = self.pubs[STATUS]
+        given = [d for p, d in self.done.get(prev, []) if p is status]
+        if given != [d for p, d in outputs if p is status]:
             self._publish(outputs)          # (not when that verdict was a break already)
             self.done[prev] = outputs
 
-    def _lost_text(self, names: list[str], tick: int | None = None,
-                   waited: float | None = None, since: float | None = None,
-                   how: str | None = None) -> str:
-        when = '' if tick is None else f' for t = {tick * self.sched.h:.3f} s'
-        how = how or (f'its writer lost liveliness (lease {node_lease(self) * 1e3:.0f} ms)'
-                      if waited is None else f'within {waited * 1e3:.0f} ms')
-        if since is not None:
-            how += f', {since * 1e3:.0f} ms after its last message'
-        return f'heartbeat_lost: no {", ".join(names)}{when}: {how} (a node stopped publishing)'
+    def _lost_text(self, names: list[str], tick: int | None = None, waited=None,
+                   since=None, how=None) -> str:
+        return lost_text(names, None if tick is None else tick * self.sched.h, waited, since,
+                         how, node_lease(self))
 
     def _sensors_in(self, k: int) -> bool:
         """Whether the plant's sensor samples of tick k (if it has any) have arrived."""
         s = self.sched
-        return not s.sensors_at(k) or (self.fbg.get(s.fbg_tick(k)) is not None and
-                                       self.fluoro.get(s.fluoro_tick(k)) is not None)
+        return not s.sensors_at(k) or (self.stores[FBG].get(s.fbg_tick(k)) is not None and
+                                       self.stores[FLUORO].get(s.fluoro_tick(k)) is not None)
 
     def _missing(self, k: int) -> list[tuple[str, bool]]:
         """The inputs tick k lacks: ('name@tick', whether that stream has delivered)."""
-        return [(f'{name}@{tick}', store.latest_tick is not None)
-                for name, store, tick in self.requirements(k)
+        return [(f'{SupervisorStep.NAMES[topic]}@{tick}', store.latest_tick is not None)
+                for topic, store, tick in self.requirements(k)
                 if tick is not None and store.get(tick) is None]
 
     def _lost_candidates(self, k: int) -> list[str]:
@@ -297,31 +238,6 @@ class SafetySupervisorNode(ControlNode):
         has not yet spoken is not 'lost' by its lease (the watchdog's first-output rule
         covers it)."""
         return [m for m, delivered in self._missing(k) if delivered]
-
-    def compute(self, k: int, ns: int) -> list:
-        s, prev = self.sched, self.sched.previous(k)
-        inputs = {}
-        if s.sensors_at(k):
-            inputs = {FBG: self.fbg.get(s.fbg_tick(k)), FLUORO: self.fluoro.get(s.fluoro_tick(k))}
-        if prev is not None:
-            # the outputs of tick k - P, or a lost node's newest ones
-            for topic in (GROWTH, TORQUE, WDOT, INJECTION, FORCE_ESTIMATE):
-                store = self.inputs[topic][1]
-                value = store.get(prev)
-                inputs[topic] = value if value is not None else store.latest()
-        return self._encoded(ns, self.step.step(k, inputs))
-
-    def compute_realtime(self, ns: int) -> list:
-        bends, w = self.fbg.latest(), self.fluoro.latest()
-        if bends is None or w is None:
-            return []
-        # t: when the bends were measured (the sample's stamp), not when this runs: the
-        # storage watch differentiates the bends over it, and arrivals are irregular
-        inp = self.step.inputs_at(self.fbg.latest_tick * self.sched.h, {
-            topic: store.latest() for topic, (_, store) in self.inputs.items()})
-        self.step.last_inputs = inp
-        self.count = getattr(self, 'count', 0) + 1
-        return self._verdict(ns, self.core.update(inp), self.count * self.P)
 
     def _verdict(self, ns: int, state, k: int) -> list:
         return self._encoded(ns, self.step.verdict(k, state))
@@ -331,8 +247,7 @@ class SafetySupervisorNode(ControlNode):
         if BREAK in outputs:
             state = self.core.state
             self.get_logger().error(f'BREAK at t = {state.time:.3f} s: {state.reason}')
-        pubs = {STATUS: self.pub_status, BREAK: self.pub_break, DIAGNOSTICS: self.pub_diag}
-        return [(pubs[topic], encode(topic, ns, payload)) for topic, payload in outputs.items()]
+        return super()._encoded(ns, outputs)
 
     # -- writer identity and the plant's loss -------------------------------------------
     def on_foreign_writer(self, finding) -> None:
@@ -343,35 +258,26 @@ class SafetySupervisorNode(ControlNode):
         self._break_now(finding.text)
 
     def _on_diagnostics(self, data: bytes) -> None:
-        """A '<node>/writers' status with code foreign_publisher (ros/writers.py report)
-        from another node: break now with its text, saying who saw it."""
+        """Another node's writer finding ('<node>/writers', core/safety/writers.py
+        RemoteFindings): break now with its text, saying who saw it, or name in the
+        break's reason the intruder its GID stood for."""
         if b'/writers' not in data:
             return                          # (cheap: most diagnostics are not findings)
-        from coil_deploy.contract import cdr
         try:
             _, statuses = cdr.read_diagnostic_array(data)
         except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
             return
-        for _, name, message, _, kv in statuses:
-            node = name[:-len('/writers')]
-            if not name.endswith('/writers') or node == self.node_name:
-                continue
-            # what that node sees now (for /safety/reset: refused while any node sees one)
-            self.remote_foreign[node] = kv.get('writers_foreign_present', '0') != '0' \
-                or kv.get('code') == FOREIGN_PUBLISHER
-            if kv.get('code') != FOREIGN_PUBLISHER:
-                continue
+        for _, name, message, _, values in statuses:
             state = self.core.state
-            if state.broken:
-                # the same intruder named later (its GID in the reason): name it here too
-                m = re.search(r'an unknown writer \(GID ([0-9a-f]+)\)', state.reason)
-                intruder = kv.get('intruder', '')
-                if m and m.group(1) in intruder and not intruder.startswith('an unknown'):
-                    state.reason = state.reason.replace(
-                        m.group(0), f'{intruder} (named by {node})', 1)
-                    self._announce_amended()
+            action = self.remote.status(name, message, values, state.broken, state.reason)
+            if action is None:
                 continue
-            self._break_now(f"{message.split(': it is ')[0]} (seen by {node})")
+            what, text = action
+            if what == 'break':
+                self._break_now(text)
+            else:
+                state.reason = text
+                self._announce_amended()
 
     def _announce_amended(self) -> None:
         reason = self.core.state.reason
@@ -425,26 +331,19 @@ class SafetySupervisorNode(ControlNode):
             self.done[prev] = outputs
 
     def _on_reset(self, request, response):
-        foreign = self.writer_guard.foreign_present(safety_only=False)
-        seen_by = sorted(n for n, present in self.remote_foreign.items() if present)
-        if seen_by and not foreign:
-            response.success = False
-            response.message = ('break kept: foreign_publisher: a writer the wiring does not '
-                                f'allow is still present (seen by {", ".join(seen_by)}): '
-                                f'{self.core.state.reason}')
-            return response
-        if foreign:
-            response.success = False
-            response.message = ('break kept: foreign_publisher: a writer the wiring does not '
-                                'allow is present: ' + '; '.join(
-                                    f'{w.topic}: {w.describe()}' for w in foreign))
+        """/safety/reset: refused while a foreign writer is present (here or seen by
+        another node); otherwise the break clears only when no rule fails."""
+        refusal = reset_refusal(self.writer_guard.foreign_present(safety_only=False),
+                                self.remote.seen_by(), self.core.state.reason)
+        if refusal is not None:
+            response.success, response.message = False, refusal
             return response
         was = self.core.state.broken
         ok, text = self.step.reset(time.monotonic() if self.realtime
                                    else getattr(self.step.last_inputs, 't', 0.0))
         response.success, response.message = ok, text
         if ok and was:
-            self.pub_break.publish(wire.safety_break(False))
+            self.pubs[BREAK].publish(wire.safety_break(False))
         return response
 
 

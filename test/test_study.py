@@ -204,3 +204,18 @@ def test_bad_study_file_command_line_no_traceback(tmp_path):
                            str(tmp_path / 'out')], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "unknown node 'plantsim'" in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_sample_progress_says_done_failed_remaining_rate_and_time_left():
+    import io
+    from coil_deploy.app.progress import SampleProgress
+    pipe = io.StringIO()
+    progress = SampleProgress(4, pipe, every=3600.0)     # not a terminal: a line now and then
+    progress.update(False)
+    progress.update(True)
+    first, = pipe.getvalue().splitlines()                # the first at once, then every hour
+    assert first.startswith('samples: 1 done, 0 failed, 3 remaining | ')
+    progress.update(False)
+    progress.update(False)
+    last = pipe.getvalue().splitlines()[-1]
+    assert last.startswith('samples: 3 done, 1 failed, 0 remaining | ') and last.endswith('ETA 0 s')

@@ -1,8 +1,11 @@
-"""The one-line progress bar of simulate and bringup."""
+"""Progress on a terminal: the one-line bar of simulate and bringup (Progress) and the
+sample counts of a study (SampleProgress)."""
 
 from __future__ import annotations
 
+import math
 import sys
+import time
 from typing import TextIO
 
 WIDTH = 30
@@ -44,3 +47,44 @@ class Progress:
         """End the bar's line."""
         if self.enabled:
             self.stream.write('\n')
+
+
+class SampleProgress:
+    """done / failed / remaining, rate and time left: one rewritten line on a terminal,
+    a plain line every ``every`` seconds (and at the end) otherwise."""
+
+    def __init__(self, total: int, stream=sys.stderr, every: float = 5.0) -> None:
+        self.total, self.stream, self.every = total, stream, every
+        self.tty = hasattr(stream, 'isatty') and stream.isatty()
+        self.done = self.failed = 0
+        self.t0 = time.monotonic()
+        self.last = -math.inf
+
+    def update(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += failed
+        now = time.monotonic()
+        if self.tty or now - self.last >= self.every or self.done == self.total:
+            self.last = now
+            self.show(now)
+
+    def show(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        elapsed = now - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = self.total - self.done
+        eta = f'{left / rate:.0f} s' if rate > 0 else '?'
+        line = (f'samples: {self.done - self.failed} done, {self.failed} failed, {left} '
+                f'remaining | {rate:.2f}/s | ETA {eta}')
+        if self.tty:
+            self.stream.write('\r' + line.ljust(78))
+            if left == 0:
+                self.stream.write('\n')
+        else:
+            self.stream.write(line + '\n')
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.total - self.done:
+            self.stream.write('\n')
+            self.stream.flush()

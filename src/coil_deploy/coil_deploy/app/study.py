@@ -40,11 +40,13 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import yaml
 
+from coil_deploy.app.progress import SampleProgress
+from coil_deploy.contract.exit_codes import (EXIT_COMPLETED, EXIT_FAILURE, EXIT_INTERRUPTED,
+                                             EXIT_INVALID)
 from coil_deploy.core.params.table import (NODE_NAMES, SPEC_BY_NAME, ScenarioError, coerce,
                                            load_scenario, read_parameter_files,
                                            scenario_for_node)
 
-EXIT_OK, EXIT_FAILURE, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
 SHARED = '/**'
 DESIGNS = ('grid', 'lhs', 'sobol', 'random')
 DISTRIBUTIONS = ('uniform', 'normal', 'lognormal')
@@ -659,47 +661,6 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
 # -- running ---------------------------------------------------------------------------------------
 
 
-class Progress:
-    """done / failed / remaining, rate and time left: one rewritten line on a terminal,
-    a plain line every ``every`` seconds (and at the end) otherwise."""
-
-    def __init__(self, total: int, stream=sys.stderr, every: float = 5.0) -> None:
-        self.total, self.stream, self.every = total, stream, every
-        self.tty = hasattr(stream, 'isatty') and stream.isatty()
-        self.done = self.failed = 0
-        self.t0 = time.monotonic()
-        self.last = -math.inf
-
-    def update(self, failed: bool) -> None:
-        self.done += 1
-        self.failed += failed
-        now = time.monotonic()
-        if self.tty or now - self.last >= self.every or self.done == self.total:
-            self.last = now
-            self.show(now)
-
-    def show(self, now: float | None = None) -> None:
-        now = time.monotonic() if now is None else now
-        elapsed = now - self.t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        left = self.total - self.done
-        eta = f'{left / rate:.0f} s' if rate > 0 else '?'
-        line = (f'samples: {self.done - self.failed} done, {self.failed} failed, {left} '
-                f'remaining | {rate:.2f}/s | ETA {eta}')
-        if self.tty:
-            self.stream.write('\r' + line.ljust(78))
-            if left == 0:
-                self.stream.write('\n')
-        else:
-            self.stream.write(line + '\n')
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.total - self.done:
-            self.stream.write('\n')
-            self.stream.flush()
-
-
 def run_study(study: Study, out: Path, scheduler: str | None = None,
               workers: int | None = None, client=None, retry_failed: bool = False,
               rerun_stale: bool = False, figures: bool = True,
@@ -776,7 +737,7 @@ def _execute(client, study: Study, out: Path, todo: Sequence[Sample], stream,
     """Submit ``todo``; write each record as it arrives; count into ``stats`` (in place, so
     the counts survive an interrupt)."""
     from dask.distributed import as_completed
-    progress = Progress(len(todo), stream)
+    progress = SampleProgress(len(todo), stream)
     futures = {}
     for s in todo:
         bag_dir = str((out / 'bags' / s.key).resolve()) if study.record_bag else None
@@ -980,7 +941,7 @@ def main(argv=None) -> int:
         return EXIT_FAILURE
     print(f"{study.name}: ran {stats['ran']}, skipped {stats['skipped']} already finished, "
           f"{stats['failed_total']} failed in all; wall time {stats['wall_time_s']:.1f} s")
-    return EXIT_INTERRUPTED if stats['interrupted'] else EXIT_OK
+    return EXIT_INTERRUPTED if stats['interrupted'] else EXIT_COMPLETED
 
 
 if __name__ == '__main__':

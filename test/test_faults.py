@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coil_deploy.contract.graph import NODE_NAMES
 from coil_deploy.bag.reader import read_bag
 from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, on_loaded_machine, override
@@ -274,6 +275,16 @@ def _stop_graphs():
         Graph.running.pop().stop()
 
 
+# Tests of a supervisor rule on the graph's own samples (the lockstep dropout, reset, half
+# beta) run the graph composed (`--composed`: the same nodes, each its own rclpy node with
+# its own topics, in one container process; it records the same bag,
+# test_composition.py). A 3 s scenario took 8-11 s against 20-21 s as separate processes
+# here. Not the injected-sample tests: a composed graph did not break on the outside
+# publisher's sample in 4 of 10 runs, stalling at a later tick instead (2026-12-20, not yet
+# diagnosed). `make faults` (COIL_DEPLOY_FAULT_LOG set) runs every test as separate
+# processes, the layout whose latencies the README's fault table gives.
+RULE_GRAPH = () if os.environ.get('COIL_DEPLOY_FAULT_LOG') else ('--composed',)
+
 # Tests of other faults than a lost node: this loaded 2-core machine stalls a process for
 # up to ~1 s now and then (measured: the supervisor silent 1026 ms with its lease missed),
 # which the 60 ms default rightly treats as a lost node; here it must not mask the fault
@@ -308,7 +319,9 @@ def assert_clean_stop(s) -> None:
     """Every node went through its stop (acknowledged, counted: ros/runner.py run_nodes) and
     none had to be killed: exit 0 (a DDS teardown that hangs after the count exits 0 too,
     ros/exit_watchdog.py) - never a crash or a kill."""
-    assert len(s['published_messages']['nodes']) == 6, sorted(s['published_messages']['nodes'])
+    processes = s['published_messages']['nodes']        # (a container reports by node)
+    nodes = [n for name, entry in processes.items() for n in entry.get('by_node', {name: 0})]
+    assert sorted(nodes) == sorted(NODE_NAMES), sorted(nodes)
     assert not s['killed_at_stop'], s['killed_at_stop']
     assert set(s['exit_codes'].values()) == {0}, s['exit_codes']
 
@@ -459,7 +472,11 @@ def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
               + [override(tmp_path, 'trust.yaml', TRUST_INJECTOR)],
               probe_name=INJECTOR, probe_publishes=True)
     g.wait_clock(1.0)
-    assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= 3, 10.0)
+    # every reader of the topic, the recorder's too, before the injection: /fluoro has 4
+    # (waiting for 3 lost the injected sample for the recorder twice, `make faults`)
+    from coil_deploy.contract.sros2_policy import edges
+    readers = len(edges()[topic][1]) + 1
+    assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= readers, 10.0)
     stamp, real = g.probe.latest[topic]
     values = (fbg_values if topic == FBG else fluoro_values) or real
     wall = time.time()
@@ -515,7 +532,7 @@ def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
         duration=1.6, post_break=0.25, start=1.0, length=0.2)),
              override(tmp_path, 'patient.yaml', PATIENT)]
     expected = run(load_scenario(files))
-    g = Graph(tmp_path, files)
+    g = Graph(tmp_path, files, *RULE_GRAPH)
     code = g.finish()
     assert code == 3, g.err
     s = g.summary
@@ -539,7 +556,7 @@ def test_reset_is_refused_while_the_stream_is_silent_and_accepted_after(tmp_path
     files = [CONFIG / 'r3a_force_regulation.yaml', override(tmp_path, 'dropout.yaml', DROPOUT.format(
         duration=start + length + 2.0, post_break=length + 1.5, start=start, length=length)),
         override(tmp_path, 'patient.yaml', PATIENT)]
-    g = Graph(tmp_path, files)
+    g = Graph(tmp_path, files, *RULE_GRAPH)
     p = g.probe
     if not p.wait(lambda: p.broken_since() is not None or g.proc.poll() is not None, 90.0):
         g.fail('no break')
@@ -657,7 +674,7 @@ def test_half_beta_breaks_through_the_graph_where_the_thesis_expects(tmp_path):
     from coil_deploy.core.loop.simulation import run
     files = [CONFIG / 'r4a_deployment_half_beta.yaml', override(tmp_path, 'patient.yaml', PATIENT)]
     expected = run(load_scenario(files))
-    g = Graph(tmp_path, files)
+    g = Graph(tmp_path, files, *RULE_GRAPH)
     code = g.finish(timeout=240.0)
     assert code == 3, g.err
     s = g.summary

@@ -173,7 +173,9 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
 
 
 def test_bystander_that_only_subscribes_breaks_nothing(tmp_path):
-    g = Graph(tmp_path, files(tmp_path, 2.0))
+    # 3 s: in a 2 s run a bystander joining at 0.8 s matched only near the end, under the
+    # load of `make faults` (48 FBG samples, 2026-12-20), and proved too little
+    g = Graph(tmp_path, files(tmp_path, 3.0))
     g.wait_clock(0.8)
     by = Bystander(g.domain)
     try:

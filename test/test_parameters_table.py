@@ -46,15 +46,6 @@ from coil_deploy.core.params.table import NODE_NAMES, SPECS, ParamSpec, Scenario
 VENV_BIN = Path(sys.executable).parent
 PROCESS_TIMEOUT_S = 20.0
 
-# The node classes, as the executables' main() build them (run_node(name, Class, args)).
-NODE_CLASSES = {
-    'plant_simulator': ('coil_deploy.ros.nodes.plant_simulator', 'PlantSimulator'),
-    'joint_controller': ('coil_deploy.ros.nodes.joint_controller', 'JointControllerNode'),
-    'base_controller': ('coil_deploy.ros.nodes.base_controller', 'BaseControllerNode'),
-    'growth_estimator': ('coil_deploy.ros.nodes.growth_estimator', 'GrowthEstimatorNode'),
-    'safety_supervisor': ('coil_deploy.ros.nodes.safety_supervisor', 'SafetySupervisorNode'),
-    'operator_console': ('coil_deploy.ros.nodes.operator_console', 'OperatorConsoleNode'),
-}
 # Parameters every node declares besides the table's (declare_mode, rclpy's own).
 NOT_IN_TABLE = {'use_sim_time', 'realtime', 'start_type_description_service'}
 
@@ -190,8 +181,10 @@ def ros_context():
 
 
 def node_class(node: str):
+    """The node class, as its executable's main() and the container build it."""
+    from coil_deploy.ros.container import NODE_CLASSES
     module, name = NODE_CLASSES[node]
-    return getattr(importlib.import_module(module), name)
+    return getattr(importlib.import_module(f'coil_deploy.ros.nodes.{module}'), name)
 
 
 def _destroy_partial(exc: BaseException) -> None:

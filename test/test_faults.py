@@ -279,9 +279,10 @@ def _stop_graphs():
 # beta) run the graph composed (`--composed`: the same nodes, each its own rclpy node with
 # its own topics, in one container process; it records the same bag,
 # test_composition.py). A 3 s scenario took 8-11 s against 20-21 s as separate processes
-# here. Not the injected-sample tests: a composed graph did not break on the outside
-# publisher's sample in 4 of 10 runs, stalling at a later tick instead (2026-12-20, not yet
-# diagnosed). `make faults` (COIL_DEPLOY_FAULT_LOG set) runs every test as separate
+# here. Not the injected-sample tests: composed, the outside publisher's one sample was
+# lost in 10 of 42 runs (no break). It looks like asymmetric discovery: the
+# probe sees the composed process's readers before they have matched its writer. With a
+# 1 s wait after the readers appear, 6 of 6 broke (2026-12-20). `make faults` (COIL_DEPLOY_FAULT_LOG set) runs every test as separate
 # processes, the layout whose latencies the README's fault table gives.
 RULE_GRAPH = () if os.environ.get('COIL_DEPLOY_FAULT_LOG') else ('--composed',)
 

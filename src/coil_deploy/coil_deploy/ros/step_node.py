@@ -26,6 +26,12 @@ from coil_deploy.ros.inputs import (TickInputs, joint_values, message_class, sub
 from coil_deploy.ros.qos import node_qos
 from coil_deploy.ros.control_node import ControlNode
 
+def _first_of_vector(data: bytes) -> tuple[int, float]:
+    """The x of a Twist/WrenchStamped: w-dot, the injection rate."""
+    ns, v = vector_values(data, 6)
+    return ns, v[0]
+
+
 # What a step reads of each input topic: wire bytes -> (stamp ns, payload)
 DECODERS: dict[str, Callable[[bytes], tuple[int, Any]]] = {
     FBG: lambda data: joint_values(data, FBG_JOINTS),
@@ -33,8 +39,8 @@ DECODERS: dict[str, Callable[[bytes], tuple[int, Any]]] = {
     GROWTH: lambda data: (lambda ns, v: (ns, v[0]))(*joint_values(data,
                                                                   ('coil_helix_length',))),
     TIP_TARGET: lambda data: (lambda ns, v: (ns, (v[0], v[1])))(*vector_values(data, 3)),
-    INJECTION: lambda data: (lambda ns, v: (ns, v[0]))(*vector_values(data, 6)),
-    WDOT: lambda data: (lambda ns, v: (ns, v[0]))(*vector_values(data, 6)),
+    INJECTION: _first_of_vector,
+    WDOT: _first_of_vector,
     TORQUE: lambda data: joint_values(data, FBG_JOINTS, field=4),
     FORCE_ESTIMATE: lambda data: (lambda ns, f: (ns, -math.hypot(f[0], f[1])))(
         *vector_values(data, 6)),

@@ -15,6 +15,7 @@ from std_srvs.srv import Trigger
 from rclpy.clock import Clock as RosClock, ClockType
 
 from coil_deploy.contract import cdr, wire
+from coil_deploy.contract.sros2_policy import edges
 from coil_deploy.contract.topics import ARM_TICKS, LIVELINESS_GRACE_S
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
@@ -26,6 +27,7 @@ from coil_deploy.core.safety.sensor_checks import WatchStall
 from coil_deploy.core.safety.supervisor import supervisor_from_values
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, RemoteFindings, reset_refusal
 from coil_deploy.ros.bond import BondWatch
+from coil_deploy.ros.inputs import subscribe
 from coil_deploy.ros.qos import node_lease
 from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
@@ -36,9 +38,6 @@ from coil_deploy.ros.step_node import StepNode
 WATCHED = {GROWTH: ('growth',), TORQUE: ('torque', 'force_estimate'), WDOT: ('wdot',),
            INJECTION: ('injection',)}
 
-# The node that publishes each watched output (its process bond is named after it)
-WATCHED_NODES = {GROWTH: 'growth_estimator', TORQUE: 'joint_controller',
-                 WDOT: 'base_controller', INJECTION: 'operator_console'}
 
 
 class SafetySupervisorNode(StepNode):
@@ -68,7 +67,9 @@ class SafetySupervisorNode(StepNode):
             LivenessPolicy(LIVELINESS_GRACE_S, p.supervisor.node_silence), WATCHED,
             self.heartbeat_timeout, ARM_TICKS * self.P, self.P, self.realtime)
         # the watched nodes' process bonds (ros/bond.py), by watched topic
-        self.node_bonds = {topic: BondWatch(node) for topic, node in WATCHED_NODES.items()}
+        # (the node the wiring names as each output's publisher: its bond is named after it)
+        wiring = edges()
+        self.node_bonds = {topic: BondWatch(wiring[topic][0][0]) for topic in WATCHED}
         self._first_stamp = None            # realtime: the first FBG stamp (plant start)
         # realtime: a staleness verdict of a watch pass that ran more than half a sensor
         # timeout late is put off once (core/safety/sensor_checks.py WatchStall)
@@ -80,7 +81,6 @@ class SafetySupervisorNode(StepNode):
         # the other nodes' writer findings: a node whose participant discovered an
         # intruder first (measured: the supervisor's saw it > 1 s later, or never, while
         # the joint controller's dropped its samples and starved the lockstep)
-        from coil_deploy.ros.inputs import subscribe
         subscribe(self, '/diagnostics', self._on_diagnostics)
         self.create_service(Trigger, '/safety/reset', self._on_reset)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)

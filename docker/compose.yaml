@@ -8,7 +8,8 @@
 # arguments of coil_deploy.contract.graph.ros_arguments(recorded=True) (what
 # launch_scripts/bringup.py and launch/bringup.launch.py run): the scenario file and the
 # time mode. In lockstep the plant owns /clock (use_sim_time false), every other node runs
-# on it (true), and the plant waits for the recorder (sim.recorder_lag). The
+# on it (true), the plant waits for the recorder (sim.recorder_lag), and each node's
+# activation waits until its writers have matched the recorder (lifecycle.await_recorder). The
 # orchestrator (start_plant) waits until every publisher/subscriber pair of the graph has
 # matched, calls /plant/start, records the bag and writes runs/<scenario>_<UTC time>/
 # (bag/, summary.json, report/); --exit-code-from stops the graph when it exits and
@@ -63,7 +64,8 @@ services:
     hostname: safety-host
     command: [ros2, run, coil_deploy, safety_supervisor, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
-              -p, "use_sim_time:=true", -p, "realtime:=false"]
+              -p, "use_sim_time:=true", -p, "realtime:=false",
+              -p, "lifecycle.await_recorder:=true"]
 
   joint_controller:
     <<: *ros-node
@@ -73,7 +75,8 @@ services:
     hostname: controller-host
     command: [ros2, run, coil_deploy, joint_controller, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
-              -p, "use_sim_time:=true", -p, "realtime:=false"]
+              -p, "use_sim_time:=true", -p, "realtime:=false",
+              -p, "lifecycle.await_recorder:=true"]
 
   base_controller:
     <<: *ros-node
@@ -83,7 +86,8 @@ services:
     hostname: base-host
     command: [ros2, run, coil_deploy, base_controller, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
-              -p, "use_sim_time:=true", -p, "realtime:=false"]
+              -p, "use_sim_time:=true", -p, "realtime:=false",
+              -p, "lifecycle.await_recorder:=true"]
 
   growth_estimator:
     <<: *ros-node
@@ -93,7 +97,8 @@ services:
     hostname: growth-host
     command: [ros2, run, coil_deploy, growth_estimator, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
-              -p, "use_sim_time:=true", -p, "realtime:=false"]
+              -p, "use_sim_time:=true", -p, "realtime:=false",
+              -p, "lifecycle.await_recorder:=true"]
 
   operator_console:
     <<: *ros-node
@@ -103,7 +108,8 @@ services:
     hostname: console-host
     command: [ros2, run, coil_deploy, operator_console, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
-              -p, "use_sim_time:=true", -p, "realtime:=false"]
+              -p, "use_sim_time:=true", -p, "realtime:=false",
+              -p, "lifecycle.await_recorder:=true"]
 
   plant_simulator:
     <<: *ros-node
@@ -114,7 +120,8 @@ services:
     command: [ros2, run, coil_deploy, plant_simulator, --ros-args,
               --params-file, "/ws/config/${SCENARIO:-r4a_deployment}.yaml",
               -p, "use_sim_time:=false", -p, "realtime:=false",
-              -p, "sim.recorder_lag:=0.5"]   # the run is recorded: wait for the bag
+              -p, "sim.recorder_lag:=0.5",   # the run is recorded: wait for the bag
+              -p, "lifecycle.await_recorder:=true"]
 
   orchestrator:
     <<: *ros-node

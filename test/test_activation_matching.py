@@ -164,3 +164,72 @@ def test_in_the_graph_a_wired_writer_is_awaited_even_before_its_node_is_seen(con
         plant.destroy_node()
     finally:
         node.destroy_node()
+
+
+# --- the writer's side (ros.inputs.unmatched_subscribers) ------------------------------------
+
+class Talker(ManagedNode):
+    """The smallest managed node with one output (named as the FBG's wired writer)."""
+
+    def __init__(self, context, match_timeout: float, recorder: bool) -> None:
+        super().__init__('plant_simulator', context=context)
+        self.values = {'lifecycle.match_timeout': match_timeout,
+                       'lifecycle.await_writers': 'present',
+                       'lifecycle.await_recorder': recorder}
+
+    def configure_endpoints(self) -> None:
+        self.create_publisher(JointState, FBG, topic_qos(FBG))
+
+
+def test_activation_waits_for_the_recorder_on_the_writer_side_and_refuses_after_it(context):
+    """lifecycle.await_recorder: the output's writer must have matched the recorder's
+    reader (a volatile first sample sent before would be missing from the bag)."""
+    import rclpy
+    from coil_deploy.ros.inputs import unmatched_subscribers
+    from rclpy.qos import DurabilityPolicy
+    node = Talker(context, match_timeout=0.5, recorder=True)
+    other = rclpy.create_node('recorder', context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert unmatched_subscribers(node, 'present', recorder=True) == [
+            f'{FBG} (0 of 1 readers matched: recorder)']
+        assert unmatched_subscribers(node, 'present', recorder=False) == []
+        # a reader the writer cannot serve (transient local asked of a volatile writer) is
+        # shown in the graph but neither counted nor waited for
+        durable = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        other.create_subscription(JointState, FBG, lambda m: None, durable)
+        assert _until(lambda: node.count_subscribers(FBG) == 1)
+        assert unmatched_subscribers(node, 'present', recorder=False) == []
+        t0 = time.monotonic()
+        assert node.trigger_activate() != TransitionCallbackReturn.SUCCESS
+        assert 0.5 <= time.monotonic() - t0 < 5.0
+        assert not node.active and _state(node) == 'inactive'
+        # the recorder's reader: the writer matches it, the retry activates
+        other.create_subscription(JointState, FBG, lambda m: None, topic_qos(FBG))
+        pub = next(p for p in node.publishers if p.topic_name == FBG)
+        assert _until(lambda: pub.get_subscription_count() == 1)
+        assert unmatched_subscribers(node, 'present', recorder=True) == []
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert node.active
+    finally:
+        other.destroy_node()
+        node.destroy_node()
+
+
+def test_the_writer_waits_for_every_wired_reader_whose_node_is_on_the_domain(context):
+    """'present': the joint controller's node is on the domain, its reader not shown yet:
+    the plant's FBG writer waits for it."""
+    import rclpy
+    from coil_deploy.ros.inputs import unmatched_subscribers
+    node = Talker(context, match_timeout=1.0, recorder=False)
+    joint = rclpy.create_node('joint_controller', context=context)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert _until(lambda: 'joint_controller' in node.get_node_names())
+        assert unmatched_subscribers(node, 'present') == [
+            f'{FBG} (0 of 1 readers matched: joint_controller)']
+        joint.create_subscription(JointState, FBG, lambda m: None, topic_qos(FBG))
+        assert _until(lambda: unmatched_subscribers(node, 'present') == [])
+    finally:
+        joint.destroy_node()
+        node.destroy_node()

@@ -116,6 +116,7 @@ class Probe:
         n.create_subscription(JointState, FLUORO, self._on_fluoro, topic_qos(FLUORO))
         from diagnostic_msgs.msg import DiagnosticArray
         self.break_reasons: list[str] = []
+        self.matched: dict[tuple[str, str], tuple[int, int]] = {}   # (node, topic): counts
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                               topic_qos('/diagnostics'))
         # A writer on the sensors only where a test injects (writer identity, ros/writers.py:
@@ -160,6 +161,13 @@ class Probe:
     def _on_diag(self, msg) -> None:
         for st in msg.status:
             kv = {v.key: v.value for v in st.values}
+            if st.name.endswith('/writers'):
+                # each reader's own side of its matches (ros/writers.py matched_writers)
+                node = st.name[:-len('/writers')]
+                for key, value in kv.items():
+                    if key.startswith('writers_matched/'):
+                        m, p = re.match(r'(\d+) matched, (\d+) pinned', value).groups()
+                        self.matched[(node, key[len('writers_matched'):])] = (int(m), int(p))
             if st.name == 'safety_supervisor' and kv.get('broken') == 'true':
                 self.break_reasons.append(kv.get('reason', st.message))
 
@@ -174,6 +182,13 @@ class Probe:
                 return False
             time.sleep(0.005)
         return True
+
+    def readers_have_matched(self, topic: str, writers: int) -> bool:
+        """Whether every node reading ``topic`` (the wiring's) reports that its reader has
+        matched and pinned ``writers`` writers (on /diagnostics, ros/writers.py)."""
+        from coil_deploy.contract.sros2_policy import edges
+        return all(min(self.matched.get((n, topic), (0, 0))) >= writers
+                   for n in edges()[topic][1])
 
     def broken_since(self) -> float | None:
         return next((t for t, v in self.breaks if v), None)
@@ -275,15 +290,16 @@ def _stop_graphs():
         Graph.running.pop().stop()
 
 
-# Tests of a supervisor rule on the graph's own samples (the lockstep dropout, reset, half
-# beta) run the graph composed (`--composed`: the same nodes, each its own rclpy node with
-# its own topics, in one container process; it records the same bag,
+# Tests of a supervisor rule (the lockstep dropout, reset, half beta, and the injected bad
+# samples) run the graph composed (`--composed`: the same nodes, each its own rclpy node
+# with its own topics, in one container process; it records the same bag,
 # test_composition.py). A 3 s scenario took 8-11 s against 20-21 s as separate processes
-# here. Not the injected-sample tests: composed, the outside publisher's one sample was
-# lost in 10 of 42 runs (no break). It looks like asymmetric discovery: the
-# probe sees the composed process's readers before they have matched its writer. With a
-# 1 s wait after the readers appear, 6 of 6 broke (2026-12-20). `make faults` (COIL_DEPLOY_FAULT_LOG set) runs every test as separate
-# processes, the layout whose latencies the README's fault table gives.
+# here. The injected-sample tests wait for each reader's own side of the match first
+# (Probe.readers_have_matched): composed, without that wait, the outside publisher's one
+# sample was lost in 10 of 42 runs (a reader matched the injector's writer up to 2 s after
+# the probe saw the reader: discovery is not symmetric). `make faults`
+# (COIL_DEPLOY_FAULT_LOG set) runs every test as separate processes, the layout whose
+# latencies the README's fault table gives.
 RULE_GRAPH = () if os.environ.get('COIL_DEPLOY_FAULT_LOG') else ('--composed',)
 
 # Tests of other faults than a lost node: this loaded 2-core machine stalls a process for
@@ -470,7 +486,7 @@ INJECTIONS = {
 def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
     fbg_values, fluoro_values, offset, count, expected = INJECTIONS[fault]
     g = Graph(tmp_path, deploying(tmp_path, duration=3.0, patient=True)
-              + [override(tmp_path, 'trust.yaml', TRUST_INJECTOR)],
+              + [override(tmp_path, 'trust.yaml', TRUST_INJECTOR)], *RULE_GRAPH,
               probe_name=INJECTOR, probe_publishes=True)
     g.wait_clock(1.0)
     # every reader of the topic, the recorder's too, before the injection: /fluoro has 4
@@ -478,6 +494,12 @@ def test_injected_sample_breaks_with_its_reason(tmp_path, topic, fault):
     from coil_deploy.contract.sros2_policy import edges
     readers = len(edges()[topic][1]) + 1
     assert g.probe.wait(lambda: g.probe.node.count_subscribers(topic) >= readers, 10.0)
+    # and the readers' own side of the match: discovery is not symmetric, and in one
+    # process (composed) a reader matched the injector's writer up to 2 s after the probe
+    # saw it (10 of 42 composed runs lost the one sample before this wait)
+    writers = len(edges()[topic][0]) + 1
+    assert g.probe.wait(lambda: g.probe.readers_have_matched(topic, writers), 10.0), \
+        g.probe.matched
     stamp, real = g.probe.latest[topic]
     values = (fbg_values if topic == FBG else fluoro_values) or real
     wall = time.time()

@@ -57,6 +57,7 @@ from coil_deploy.core.control.constraints import wall_region
 from coil_deploy.core.model.catheter import Model, model_from_values
 from coil_deploy.core.model.kinematics import link_points, tip_position
 from coil_deploy.core.params.resolved import FILE_NAME as SCENARIO_FILE
+from coil_deploy.core.params.views import params
 from coil_deploy.core.params.table import (
     Scenario,
     ScenarioError,
@@ -126,13 +127,13 @@ class SceneModel:
     def from_scenario(cls, scenario: Scenario, source: str = 'scenario') -> SceneModel:
         """The geometry the plant of `scenario` simulates (its own section included)."""
         values = scenario_for_node(scenario, 'plant_simulator')
-        return cls(model_from_values(values), values['growth.initial_helix_length'], source)
+        return cls(model_from_values(values), params(values).growth.initial_helix_length, source)
 
     @classmethod
     def defaults(cls) -> SceneModel:
         """Table 3-1 (corrected): the defaults of the parameter table."""
         values = validate_values({})
-        return cls(model_from_values(values), values['growth.initial_helix_length'],
+        return cls(model_from_values(values), params(values).growth.initial_helix_length,
                    DEFAULT_GEOMETRY, infer_base=True)
 
     def overridden(self, q0: float | None = None, base: Sequence[float] | None = None,

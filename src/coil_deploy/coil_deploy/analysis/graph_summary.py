@@ -8,6 +8,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from coil_deploy.analysis.metrics import summarise
+from coil_deploy.core.params.views import params
 
 
 def _at(t_ref: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -24,6 +25,7 @@ def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time:
     'reason'}): the break as the orchestrator saw it live, used when the bag lacks it (a
     realtime recorder reads best effort and can miss the verdict that carried it)."""
     from coil_deploy.bag.reader import read_bag
+    p = params(values)
     run = read_bag(bag)
     cf = run.contact_force
     t = cf.stamp if cf is not None else np.zeros(0)
@@ -47,15 +49,15 @@ def summary_from_bag(bag: Path, values: Mapping[str, Any], mode: str, wall_time:
         brk = (seen_break['time'] - t0, seen_break['reason'])
     completed = outcome == 'completed'
     result = summarise(
-        scenario=values['scenario.name'], mode=mode, completed=completed,
+        scenario=p.scenario.name, mode=mode, completed=completed,
         break_time=brk[0] if brk else None, break_reason=brk[1] if brk else '',
         t=t, f_e=cf['F_e'] if cf is not None else [],
         w=series(run.base_displacement, 'w'),
         delta_w=series(run.centre_line_error, 'delta_w'),
         wdot=series(run.base_velocity_cmd, 'wdot'),
         tip=series(run.tip_position, 'xy'), target=series(run.tip_target, 'xy'),
-        f_star=values['force.target'], f_max=values['force.max'],
-        base_start=values['base.start_time'], wall_time=wall_time,
+        f_star=p.force.target, f_max=p.force.max,
+        base_start=p.base.start_time, wall_time=wall_time,
         extra={**extra, 'messages': int(sum(run.message_counts.values())),
                'missing_topics': list(run.missing_topics)})
     if outcome not in ('completed', 'break'):      # interrupted, unknown: say so

@@ -20,9 +20,9 @@ from coil_deploy.app.progress import Progress
 from coil_deploy.contract.exit_codes import EXIT_BREAK, EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID
 from coil_deploy.contract.graph import NODE_NAMES, WIRING, launches
 from coil_deploy.core.safety.writers import gid_hex, gid_key
+from coil_deploy.core.params.views import params
 
 CONNECT_TIMEOUT_S = 60.0
-SETTLE_S = 1.0
 # at the end: how long the recorder may take to write what the nodes delivered to it
 RECORDER_FLUSH_S = 10.0
 # ... and the lull after which nothing more is coming (lockstep; realtime: 0.3 s)
@@ -271,7 +271,8 @@ class GraphRun:
 
     def execute(self, interrupted: threading.Event, timeout: float | None = None) -> Result:
         v = self.scenario.values
-        duration = v['scenario.duration'] + v['sim.post_break_duration']
+        p = params(v)
+        duration = p.scenario.duration + p.sim.post_break_duration
         limit = timeout if timeout is not None else 20.0 * duration + 60.0
         res = Result()
         self._start_processes()
@@ -297,7 +298,8 @@ class GraphRun:
                                f'graph not connected after {CONNECT_TIMEOUT_S:.0f} s')
                 return res
             time.sleep(0.05)
-        time.sleep(SETTLE_S)               # let every reader/writer pair match
+        # (no settling sleep: each node's activation waits until its own readers and
+        # writers have matched, on their own side, ros/managed.py)
         problem = None if self.managed_up else self.transition_all('activate',
                                                                    CONNECT_TIMEOUT_S)
         if problem:
@@ -308,7 +310,7 @@ class GraphRun:
         if problem:
             res.failed, res.message = True, problem
             return res
-        progress = Progress(v['scenario.name'], v['scenario.duration'], unit='s')
+        progress = Progress(p.scenario.name, p.scenario.duration, unit='s')
         t_start = time.monotonic()
         try:
             while not self.monitor.finished.is_set():
@@ -429,7 +431,7 @@ class GraphRun:
         report = getattr(self.monitor, 'plant_report', None) or {}
         if 'tick' not in report:
             return
-        h_ns = int(round(self.scenario.values['sim.time_step'] * 1e9))
+        h_ns = int(round(params(self.scenario.values).sim.time_step * 1e9))
         final_ns = int(report['tick']) * h_ns
         deadline = time.monotonic() + timeout
         while self.recorder.last_clock_ns < final_ns and time.monotonic() < deadline:
@@ -509,6 +511,7 @@ class GraphRun:
     def summarise(self, res: Result) -> dict | None:
         from coil_deploy.analysis.graph_summary import summary_from_bag
         v = self.scenario.values
+        p = params(v)
         mode = 'realtime' if self.realtime else 'lockstep'
         extra = {'scenario_files': [str(p) for p in self.files],
                  'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
@@ -561,7 +564,7 @@ class GraphRun:
                     'reason'] and 'an unknown writer (GID' not in named['reason']:
                 out['break']['reason'] = named['reason']     # the intruder named later
             return out
-        return {'scenario': v['scenario.name'], 'mode': mode, 'outcome': res.outcome,
+        return {'scenario': p.scenario.name, 'mode': mode, 'outcome': res.outcome,
                 'break': self.monitor.break_info(), 'wall_time_s': res.wall_time,
                 'simulated_time_s': res.sim_time,
                 'real_time_factor': res.sim_time / res.wall_time if res.wall_time else None,
@@ -576,6 +579,7 @@ def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: boo
     import json
     from coil_deploy.core.params.resolved import FILE_NAME, write_resolved_scenario
     v = scenario.values
+    p = params(v)
     write_resolved_scenario(scenario, out / FILE_NAME)
     summary = run.summarise(result)
     if summary is not None:
@@ -584,9 +588,9 @@ def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: boo
         try:
             from coil_deploy.analysis.growth_report import write_growth_report
             from coil_deploy.analysis.figures import SceneModel, write_report
-            write_report(out / 'bag', out / 'report', f_star=v['force.target'],
-                         f_max=v['force.max'],
-                         eps=v['base.epsilon'] if v['base.enabled'] else None,
+            write_report(out / 'bag', out / 'report', f_star=p.force.target,
+                         f_max=p.force.max,
+                         eps=p.base.epsilon if p.base.enabled else None,
                          model=SceneModel.from_scenario(scenario, str(out / FILE_NAME)))
             write_growth_report(scenario, out / 'report')   # Figs. 2-10, 2-11 (geometric)
         except Exception as exc:          # the run's outcome stands without its figures
@@ -594,7 +598,7 @@ def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: boo
     if result.failed:
         print(f'error: {result.message}', file=sys.stderr)
         return EXIT_FAILURE
-    line = f"{v['scenario.name']}: {summary['outcome'] if summary else result.outcome}"
+    line = f"{p.scenario.name}: {summary['outcome'] if summary else result.outcome}"
     if summary and summary.get('break'):
         line += f" at t = {summary['break']['time']:.3f} s ({summary['break']['reason']})"
     if summary and summary.get('real_time_factor'):

@@ -16,6 +16,7 @@ from pathlib import Path
 from coil_deploy.app.progress import Progress
 from coil_deploy.contract.exit_codes import EXIT_BREAK, EXIT_COMPLETED, EXIT_FAILURE, EXIT_INVALID
 from coil_deploy.core.params.table import ScenarioError, load_scenario
+from coil_deploy.core.params.views import params
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -40,6 +41,7 @@ def run_in_process(scenario_files, out: Path, record: bool = True, report: bool 
 
     scenario = load_scenario(scenario_files)
     v = scenario.values
+    p = params(v)
     estimator_profile, plant_profile = growth_profiles(scenario)   # before any file exists
     base_profile = profile_for_node(scenario_for_node(scenario, 'base_controller'),
                                     'base_controller')
@@ -51,9 +53,9 @@ def run_in_process(scenario_files, out: Path, record: bool = True, report: bool 
         if bag_dir.exists():
             raise ScenarioError(f'{bag_dir} exists already: choose a new --out directory')
         bag = BagWriter(bag_dir)
-        sink = SimulationSink(bag, v['sim.time_step'], v['model.base_angle'])
+        sink = SimulationSink(bag, p.sim.time_step, p.model.base_angle)
     write_resolved_scenario(scenario, out / FILE_NAME)
-    progress = Progress(v['scenario.name']) if not quiet else None
+    progress = Progress(p.scenario.name) if not quiet else None
     try:
         outcome = run(scenario, sink, progress, estimator_profile, plant_profile, base_profile)
     finally:
@@ -63,18 +65,18 @@ def run_in_process(scenario_files, out: Path, record: bool = True, report: bool 
             progress.done()
     tr = outcome.trace
     summary = summarise(
-        scenario=v['scenario.name'], mode='in-process', completed=outcome.completed,
+        scenario=p.scenario.name, mode='in-process', completed=outcome.completed,
         break_time=outcome.break_time, break_reason=outcome.break_reason, t=tr.t, f_e=tr.f_e,
         w=tr.w, delta_w=tr.delta_w, wdot=tr.wdot, tip=tr.tip, target=tr.target,
-        f_star=v['force.target'], f_max=v['force.max'], base_start=v['base.start_time'],
+        f_star=p.force.target, f_max=p.force.max, base_start=p.base.start_time,
         wall_time=outcome.wall_time,
         extra={'scenario_files': [str(p) for p in scenario_files],
                'messages': bag.count if bag else 0})
     write_summary(summary, out / 'summary.json')
     if report and record:
         from coil_deploy.analysis.figures import SceneModel, write_report
-        write_report(out / 'bag', out / 'report', f_star=v['force.target'],
-                     f_max=v['force.max'], eps=v['base.epsilon'] if v['base.enabled'] else None,
+        write_report(out / 'bag', out / 'report', f_star=p.force.target,
+                     f_max=p.force.max, eps=p.base.epsilon if p.base.enabled else None,
                      model=SceneModel.from_scenario(scenario, str(out / FILE_NAME)))
     if report:
         from coil_deploy.analysis.growth_report import write_growth_report

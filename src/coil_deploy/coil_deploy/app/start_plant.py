@@ -33,6 +33,7 @@ from pathlib import Path
 from coil_deploy.contract.graph import NODE_NAMES
 from coil_deploy.app.orchestration import GraphRun, Result, finish_run
 from coil_deploy.contract.exit_codes import EXIT_FAILURE, EXIT_INVALID
+from coil_deploy.core.params.views import params
 
 DEFAULT_CONNECT_TIMEOUT_S = 120.0
 GONE_AFTER_S = 3.0            # a node absent from the graph this long has left it
@@ -147,7 +148,8 @@ def main(argv=None) -> int:
         print(f'error: invalid scenario: {exc}', file=sys.stderr)
         return EXIT_INVALID
     v = scenario.values
-    out = output_dir(args, v['scenario.name'])
+    p = params(v)
+    out = output_dir(args, p.scenario.name)
     if not args.no_record and (out / 'bag').exists():
         print(f'error: {out / "bag"} exists already: choose a new --out directory',
               file=sys.stderr)
@@ -161,7 +163,7 @@ def main(argv=None) -> int:
         interrupted.set()
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    print(f"start_plant: {v['scenario.name']} on ROS_DOMAIN_ID "
+    print(f"start_plant: {p.scenario.name} on ROS_DOMAIN_ID "
           f"{os.environ.get('ROS_DOMAIN_ID', '0')} "
           f"({os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}), waiting for the graph",
           flush=True)

@@ -43,6 +43,7 @@ import yaml
 from coil_deploy.app.progress import SampleProgress
 from coil_deploy.contract.exit_codes import (EXIT_COMPLETED, EXIT_FAILURE, EXIT_INTERRUPTED,
                                              EXIT_INVALID)
+from coil_deploy.core.params.views import params as view_of
 from coil_deploy.core.params.table import (NODE_NAMES, SPEC_BY_NAME, ScenarioError, coerce,
                                            load_scenario, read_parameter_files,
                                            scenario_for_node)
@@ -599,6 +600,7 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
         path.write_text(task['scenario_yaml'])
         scenario = load_scenario([path])
     v = scenario.values
+    p = view_of(v)
     estimator_profile, plant_profile = growth_profiles(scenario)
     base_profile = profile_for_node(scenario_for_node(scenario, 'base_controller'),
                                     'base_controller')
@@ -606,7 +608,7 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
     if task.get('bag_dir'):
         from coil_deploy.bag.writer import BagWriter, SimulationSink
         bag = BagWriter(Path(task['bag_dir']))
-        sink = SimulationSink(bag, v['sim.time_step'], v['model.base_angle'])
+        sink = SimulationSink(bag, p.sim.time_step, p.model.base_angle)
     try:
         outcome = run(scenario, sink, growth_profile=estimator_profile,
                       plant_profile=plant_profile, base_profile=base_profile)
@@ -614,13 +616,13 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
         if bag is not None:
             bag.close()
     tr = outcome.trace
-    s = summarise(scenario=v['scenario.name'], mode='study', completed=outcome.completed,
+    s = summarise(scenario=p.scenario.name, mode='study', completed=outcome.completed,
                   break_time=outcome.break_time, break_reason=outcome.break_reason, t=tr.t,
-                  f_e=tr.f_e, w=tr.w, delta_w=tr.delta_w, wdot=tr.wdot, f_star=v['force.target'],
-                  f_max=v['force.max'], base_start=v['base.start_time'],
+                  f_e=tr.f_e, w=tr.w, delta_w=tr.delta_w, wdot=tr.wdot, f_star=p.force.target,
+                  f_max=p.force.max, base_start=p.base.start_time,
                   wall_time=outcome.wall_time)
     force = s.get('force', {})
-    f_star = v['force.target']
+    f_star = p.force.target
     f_final = force.get('final_N')
     plant = scenario_for_node(scenario, 'plant_simulator')
     ctrl = scenario_for_node(scenario, 'joint_controller')
@@ -650,7 +652,7 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
         # sample of a study shares the time axis; instants after a break stay empty.
         t = np.asarray(tr.t, float)
         dw = np.asarray(tr.delta_w, float)
-        grid = np.linspace(0.0, v['scenario.duration'], n)
+        grid = np.linspace(0.0, p.scenario.duration, n)
         idx = np.clip(np.searchsorted(t, grid), 0, len(t) - 1)
         vals = np.where(grid <= t[-1] + 1e-12, dw[idx], np.nan)
         out['trace_t'] = grid.tolist()

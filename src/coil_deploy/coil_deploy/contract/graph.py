@@ -90,6 +90,8 @@ def ros_arguments(scenario_files: Sequence[str | Path], realtime: bool,
         args += ['-p', f'realtime.priority:={int(rt_priority)}']
     if recorded and node == 'plant_simulator' and not realtime:
         args += ['-p', f'sim.recorder_lag:={RECORDER_LAG_S}']     # lose nothing: wait
+    if recorded:
+        args += ['-p', 'lifecycle.await_recorder:=true']    # activation: ros/managed.py
     return args
 
 

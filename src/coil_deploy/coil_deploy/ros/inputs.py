@@ -85,6 +85,31 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
     node.__dict__.setdefault('input_subscriptions', {})[topic] = sub
 
 
+def _present(node: Node, expect: str) -> set[str]:
+    """The nodes whose wired endpoints are waited for: every node of the graph ('wiring'),
+    or those this node's graph shows ('present')."""
+    from coil_deploy.contract.graph import NODE_NAMES
+    return ({name for name, _ in node.get_node_names_and_namespaces()}
+            if expect == 'present' else set(NODE_NAMES))
+
+
+def _gap(topic: str, qos, names: list[str], shown_infos, have: int, what: str,
+         writer_side: bool) -> str | None:
+    """One endpoint's unmatched peers, readable (None if none): it should have matched
+    ``names`` and every peer shown with a QoS the pair can match (a bystander's that it
+    cannot is not waited for); ``have`` is its own matched count."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    shown = [i for i in shown_infos
+             if qos_check_compatible(*((qos, i.qos_profile) if writer_side
+                                       else (i.qos_profile, qos)))[0]
+             != QoSCompatibility.ERROR]
+    want = max(len(names), len(shown))
+    if have >= want:
+        return None
+    return (f'{topic} ({have} of {want} {what} matched'
+            + (f': {", ".join(names)}' if names else '') + ')')
+
+
 def unmatched_readers(node: Node, subscriptions: dict, expect: str = 'wiring') -> list[str]:
     """The inputs among ``subscriptions`` (topic -> Subscription) whose reader has not yet
     matched every writer it should hear, readable; [] when all have.
@@ -99,26 +124,37 @@ def unmatched_readers(node: Node, subscriptions: dict, expect: str = 'wiring') -
     showing the plant's node, measured); 'present': those whose node its graph shows (a
     node run alone, fed by a bag replayer); 'shown': none beyond the graph (the recorder,
     whose graph the orchestrator has checked against the wiring for the time mode)."""
-    from rclpy.qos import QoSCompatibility, qos_check_compatible
-    from coil_deploy.contract.graph import NODE_NAMES
     from coil_deploy.contract.sros2_policy import edges
-    table = edges()
-    present = ({name for name, _ in node.get_node_names_and_namespaces()}
-               if expect == 'present' else set(NODE_NAMES))
-    out = []
-    for topic, sub in subscriptions.items():
-        names = [] if expect == 'shown' else [
-            n for n in table.get(topic, ((), ()))[0] if n in present]
-        # (a writer whose QoS the reader cannot match, a bystander's, is not waited for)
-        shown = [i for i in node.get_publishers_info_by_topic(topic)
-                 if qos_check_compatible(i.qos_profile, sub.qos_profile)[0]
-                 != QoSCompatibility.ERROR]
-        want = max(len(names), len(shown))
-        have = sub.get_publisher_count()
-        if have < want:
-            out.append(f'{topic} ({have} of {want} writers matched'
-                       + (f': {", ".join(names)}' if names else '') + ')')
-    return out
+    table, present = edges(), _present(node, expect)
+    gaps = (_gap(topic, sub.qos_profile,
+                 [] if expect == 'shown' else
+                 [n for n in table.get(topic, ((), ()))[0] if n in present],
+                 node.get_publishers_info_by_topic(topic), sub.get_publisher_count(),
+                 'writers', writer_side=False)
+            for topic, sub in subscriptions.items())
+    return [g for g in gaps if g]
+
+
+def unmatched_subscribers(node: Node, expect: str = 'wiring', recorder: bool = False
+                          ) -> list[str]:
+    """The outputs of ``node`` whose writer has not yet matched every reader it should
+    reach, readable; [] when all have: the writer's side of what unmatched_readers checks
+    on the reader's (a volatile sample is sent only to the readers its writer has matched).
+    Counted on the writer's own side (Publisher.get_subscription_count) against the
+    wiring's readers of the topic ('wiring'; 'present': those whose node is on the domain),
+    the recorder (``recorder``, lifecycle.await_recorder) and any reader its graph shows
+    with a QoS the writer can serve."""
+    from coil_deploy.contract.sros2_policy import RECORDER_NODE, edges
+    table, present = edges(), _present(node, expect)
+    gaps = (_gap(pub.topic_name, pub.qos_profile,
+                 [n for n in table.get(pub.topic_name, ((), ()))[1] if n in present]
+                 + ([RECORDER_NODE] if recorder else []),
+                 node.get_subscriptions_info_by_topic(pub.topic_name),
+                 pub.get_subscription_count(), 'readers', writer_side=True)
+            for pub in node.publishers
+            # (not rclpy's own: /rosout, /parameter_events, the transition events)
+            if pub.topic_name in BY_NAME)
+    return [g for g in gaps if g]
 
 
 def joint_values(data: bytes, names: tuple[str, ...], field: int = 2) -> tuple[int, tuple]:

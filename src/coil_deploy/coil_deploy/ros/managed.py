@@ -7,10 +7,13 @@ then `activate`). Nothing is published before activation.
 
 Activation waits (lifecycle.match_timeout, wall time) until each input's reader has
 matched its writers (ros.inputs.unmatched_readers; lifecycle.await_writers: the wiring's,
-or for a node run alone those on the domain): the first lockstep samples are
-volatile, and one sent before its reader matched is lost for that reader. A node whose
-readers stay unmatched refuses activation, naming them, and stays inactive (a retry can
-activate it).
+or for a node run alone those on the domain), and each output's writer its readers (the
+wiring's, the recorder's with lifecycle.await_recorder, any its graph shows:
+ros.inputs.unmatched_subscribers), each counted on that endpoint's own side: the first
+lockstep samples are volatile, and one sent before both ends of a pair matched is lost
+for that reader (discovery is not symmetric). A node whose endpoints stay unmatched
+refuses activation, naming them, and stays inactive (a retry can activate it). The
+orchestrator needs no settling sleep before activating.
 """
 
 from __future__ import annotations
@@ -67,27 +70,37 @@ class ManagedNode(LifecycleNode):
         return SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        from coil_deploy.ros.inputs import unmatched_readers
+        from coil_deploy.ros.inputs import unmatched_readers, unmatched_subscribers
         values = getattr(self, 'values', {})
         timeout = float(values.get('lifecycle.match_timeout', 10.0))
         expect = str(values.get('lifecycle.await_writers', 'wiring'))
+        recorder = bool(values.get('lifecycle.await_recorder', False))
         readers = getattr(self, 'input_subscriptions', {})
+
+        def unmatched():
+            return (unmatched_readers(self, readers, expect),
+                    unmatched_subscribers(self, expect, recorder))
         t0 = time.monotonic()
-        left = unmatched_readers(self, readers, expect)
-        while left and time.monotonic() - t0 < timeout:
+        left = unmatched()
+        while any(left) and time.monotonic() - t0 < timeout:
             time.sleep(MATCH_POLL_S)
-            left = unmatched_readers(self, readers, expect)
-        if left:
+            left = unmatched()
+        inputs, outputs = left
+        if inputs or outputs:
             alone = ("; a node run without the graph's other nodes: "
                      "-p lifecycle.await_writers:=present") if expect == 'wiring' else ''
-            self.get_logger().error(
-                f"activate refused: after lifecycle.match_timeout = {timeout:g} s these "
-                f"inputs' readers have not matched their writers: {'; '.join(left)}{alone}")
+            text = '; '.join(
+                ([f"these inputs' readers have not matched their writers: "
+                  f"{'; '.join(inputs)}"] if inputs else [])
+                + ([f"these outputs' writers have not matched their readers: "
+                    f"{'; '.join(outputs)}"] if outputs else []))
+            self.get_logger().error(f'activate refused: after lifecycle.match_timeout = '
+                                    f'{timeout:g} s {text}{alone}')
             return FAILURE
         waited = time.monotonic() - t0
         if waited > 0.05:
             self.get_logger().info(f'activation waited {waited * 1e3:.0f} ms for its '
-                                   'readers to match their writers')
+                                   'readers and writers to match')
         self.active = True
         self.activated()
         warm_caller_lookup()            # a first log line in a callback costs 0.5 s cold

@@ -67,6 +67,7 @@ class WriterGuard:
         self.dropped = 0
         self._reported_dropped = 0
         self._reported_present = 0
+        self._reported_matched: dict[str, tuple[int, int]] = {}
         self.findings: list = []
         self.unnamed: dict = {}     # (topic, GID key) -> a finding that named no node
         self.activation_asked: float | None = None
@@ -169,15 +170,35 @@ class WriterGuard:
         for topic in self.expected:
             self.refresh(topic)
         present = len(self.ids.foreign_present())
+        matched = self.matched_writers()
         if self.ids.active and (self.dropped != self._reported_dropped
-                                or present != self._reported_present):
-            # (also when a foreign writer left: the supervisor's /safety/reset waits for it)
+                                or present != self._reported_present
+                                or matched != self._reported_matched):
+            # (also when a foreign writer left: the supervisor's /safety/reset waits for it;
+            # and when a writer was matched or pinned: see matched_writers)
             self._reported_dropped, self._reported_present = self.dropped, present
+            self._reported_matched = matched
             self.report(None)
 
     def matched(self, topic: str, event) -> None:
         """A publisher matched (or left) one of our subscriptions: look now."""
         self.refresh(topic)
+
+    def matched_writers(self) -> dict[str, tuple[int, int]]:
+        """Input topic -> (writers its reader has matched, writers pinned and usable now).
+
+        The reader's own side of each match (Subscription.get_publisher_count): DDS
+        discovery is not symmetric, so a writer that sees this node's reader may still
+        send samples this reader drops. On /diagnostics (report) an outside tool, a test
+        that injects a sample, can wait until every reader has matched and pinned it."""
+        subs = self.node.__dict__.get('input_subscriptions', {})
+        out = {}
+        for topic, inp in self.ids.inputs.items():
+            sub = subs.get(topic)
+            if sub is not None:
+                usable = 0 if topic in self.suspect else len(inp.pinned)
+                out[topic] = (sub.get_publisher_count(), usable)
+        return out
 
     def activate(self) -> None:
         """Pin the writers present now, once every one of them has a name (or after
@@ -259,6 +280,8 @@ class WriterGuard:
         message = finding.text if finding is not None else (
             f'{self.dropped} samples from foreign writers dropped')
         values = [('writers_dropped_total', str(self.dropped))] + self.ids.diagnostic_values()
+        values += [(f'writers_matched{topic}', f'{m} matched, {p} pinned')
+                   for topic, (m, p) in sorted(self.matched_writers().items())]
         if finding is not None:
             values += [('code', finding.code), ('topic', finding.topic),
                        ('intruder', finding.writer.describe())]

@@ -72,6 +72,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from coil_deploy.core.params.table import Scenario, ScenarioError, scenario_for_node
+from coil_deploy.core.params.views import params
 
 __all__ = ['GEOMETRIC_PARAMETERS', 'GrowthRatio', 'growth_profiles', 'profile_for_node',
            'profile_for_scenario', 'scheduled_injection_length']
@@ -156,9 +157,10 @@ class GrowthRatio:
 
 def scheduled_injection_length(values: Mapping[str, Any]) -> float:
     """Coil length (m) the operator's schedule injects before the scenario ends."""
-    injecting = (min(values['operator.injection_stop'], values['scenario.duration'])
-                 - values['operator.injection_start'])
-    return values['operator.injection_rate'] * max(0.0, injecting)
+    p = params(values)
+    injecting = (min(p.operator.injection_stop, p.scenario.duration)
+                 - p.operator.injection_start)
+    return p.operator.injection_rate * max(0.0, injecting)
 
 
 def profile_for_node(values: Mapping[str, Any], node: str) -> GrowthRatio | None:
@@ -172,7 +174,7 @@ def profile_for_node(values: Mapping[str, Any], node: str) -> GrowthRatio | None
         give no mesh, a start point outside the mesh, a coil that gets stuck (i_max) or whose
         winding angle reaches pi/2 (alpha).
     """
-    if values['growth.source'] != 'geometric':
+    if params(values).growth.source != 'geometric':
         return None
     _check_coverage(values, node)
     key = _profile_key(values, node)
@@ -216,25 +218,26 @@ class _Key:
 
 def _check_coverage(values: Mapping[str, Any], node: str) -> None:
     injected = scheduled_injection_length(values)
-    covered = values['growth.geometric.segments'] * values['growth.geometric.segment_length']
+    g = params(values).growth
+    covered = g.geometric_segments * g.geometric_segment_length
     if injected > covered * (1.0 + _LENGTH_SLACK):
         raise ScenarioError(
             f"{node}: the schedule injects operator.injection_rate x (min("
             f"operator.injection_stop, scenario.duration) - operator.injection_start) = "
             f"{injected:.6g} m of coil, more than the geometric growth profile covers: "
             f"parameters 'growth.geometric.segments' x 'growth.geometric.segment_length' = "
-            f"{values['growth.geometric.segments']} x "
-            f"{values['growth.geometric.segment_length']:g} m = {covered:.6g} m; raise "
-            f"growth.geometric.segments to at least "
-            f"{math.ceil(injected / values['growth.geometric.segment_length'] - 1e-9)}")
+            f"{g.geometric_segments} x {g.geometric_segment_length:g} m = {covered:.6g} m; "
+            f"raise growth.geometric.segments to at least "
+            f"{math.ceil(injected / g.geometric_segment_length - 1e-9)}")
 
 
 def _profile_key(values: Mapping[str, Any], node: str) -> _Key:
     items = tuple((n, tuple(values[n]) if isinstance(values[n], list) else values[n])
                   for n in GEOMETRIC_PARAMETERS)
     path = digest = ''
-    if values['growth.mesh'] == 'file':
-        name = values['growth.mesh_file']
+    g = params(values).growth
+    if g.mesh == 'file':
+        name = g.mesh_file
         if not name:
             raise ScenarioError(f"{node}: parameter 'growth.mesh_file' is empty but "
                                 "'growth.mesh' is file: give the mesh file (STL, OBJ, PLY)")
@@ -407,7 +410,8 @@ def _mesh(key: _Key):
 def max_growth_rate(values: Mapping[str, Any], profile: Callable[[float], float] | None
                     ) -> float:
     """max_t r_t for beta* (Eq. 4-34): the injection rate times the largest sin(phi)."""
-    tau = values['operator.injection_rate']
-    if values['growth.source'] == 'geometric' and profile is not None:
+    p = params(values)
+    tau = p.operator.injection_rate
+    if p.growth.source == 'geometric' and profile is not None:
         return tau * float(getattr(profile, 'max_ratio', 1.0))
-    return tau * values['growth.rate_ratio']
+    return tau * p.growth.rate_ratio

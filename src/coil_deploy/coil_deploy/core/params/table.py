@@ -187,6 +187,11 @@ SPECS: tuple[ParamSpec, ...] = (
               'inputs (the graph); present, only those whose node is on the domain (a node run '
               'alone, e.g. fed by launch_scripts/replay.py)', kind='string',
               choices=('wiring', 'present')),
+    ParamSpec('lifecycle.await_recorder', False, 'activation also waits until each output '
+              "writer has matched the recorder's reader of its topic (what the orchestrator "
+              'sets when it records: a volatile first sample sent before that match is '
+              'missing from the bag); false: the wiring\'s readers and any its graph shows',
+              kind='bool'),
     ParamSpec('graph.liveliness_lease', 0.0, 'lockstep: an AUTOMATIC liveliness lease on '
               "each node's watched output (both ends: every node of a graph must have the "
               'same value), a second line besides the process bonds for a node whose bond '

@@ -110,7 +110,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         self._wait_tick, self._wait_wall = -1, 0.0
         self.deadman_reason = ''
         self.get_logger().info(f'constructed ({"realtime" if self.realtime else "lockstep"}), '
-                               f'T = {v["scenario.duration"]} s, control every {self.P} ticks')
+                               f'T = {p.scenario.duration} s, control every {self.P} ticks')
 
     def configure_endpoints(self) -> None:
         outputs = [('/fbg/joint_states', JointState), ('/fluoro/base_displacement', JointState),

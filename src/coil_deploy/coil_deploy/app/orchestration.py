@@ -254,17 +254,27 @@ class GraphRun:
     managed_up = False          # configured and activated (start_plant does it first)
 
     def transition_all(self, transition: str, timeout: float) -> str | None:
-        """Drive every node of the graph through ``transition``, in NODE_NAMES order (the
-        plant last: every subscriber of its /clock and sensors is active before it);
-        None on success, else which node refused and why."""
+        """Drive every node of the graph through ``transition``; None on success, else
+        which node refused and why. 'configure' goes to every node at once (it only
+        creates endpoints; each node's takes about 0.1 s, in its own process); every other
+        transition in NODE_NAMES order (the plant last: every subscriber of its /clock and
+        sensors is active before it)."""
         t0 = time.monotonic()
         missing = self.monitor.lifecycle_missing(NODE_NAMES, timeout)
         if missing:
             return (f'no lifecycle service (~/change_state) of {", ".join(missing)} after '
                     f'{timeout:.0f} s')
+
+        def drive(name: str) -> str | None:
+            return self.monitor.lifecycle(name, transition,
+                                          max(5.0, timeout - (time.monotonic() - t0)))
+        if transition == 'configure':
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(max_workers=len(NODE_NAMES)) as pool:
+                problems = list(pool.map(drive, NODE_NAMES))
+            return next((p for p in problems if p), None)
         for name in NODE_NAMES:
-            problem = self.monitor.lifecycle(name, transition,
-                                             max(5.0, timeout - (time.monotonic() - t0)))
+            problem = drive(name)
             if problem:
                 return problem
         return None

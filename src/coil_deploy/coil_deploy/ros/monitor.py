@@ -146,8 +146,10 @@ class Monitor(Node):
     def lifecycle_missing(self, nodes, timeout: float) -> list[str]:
         """Wait up to ``timeout`` until every node serves ~/change_state; the ones that do
         not (not started, or not yet discovered)."""
-        from lifecycle_msgs.srv import ChangeState
+        from lifecycle_msgs.srv import ChangeState, GetState
         clients = {n: self._client(ChangeState, f'/{n}/change_state') for n in nodes}
+        for n in nodes:     # made here, in one thread: lifecycle() may run in several
+            self._client(GetState, f'/{n}/get_state')
         t0 = time.monotonic()
         while True:
             missing = [n for n, c in clients.items() if not c.service_is_ready()]

@@ -90,7 +90,14 @@ def assert_latency(fault: str, latency_ms: float, target_ms: float = 100.0,
 
 class Probe:
     """An outside rclpy node in the graph's domain: watches /clock, /safety/break and FBG
-    arrivals, publishes injected samples, calls /safety/reset."""
+    samples, publishes injected samples, calls /safety/reset.
+
+    The times it keeps for a break and an FBG sample are when they were sent (the writer's
+    DDS source timestamp, on this machine's system clock, as time.time()), not when this
+    process got to them: it takes /clock, both sensors and /diagnostics from a lockstep
+    graph running at full speed and falls behind on a loaded machine, and a latency counted
+    from its arrivals was its own lag (the realtime dropout figure was negative in every
+    `make faults` run, 2026-12-20)."""
 
     def __init__(self, domain: int, name: str = 'fault_probe', publishes: bool = False) -> None:
         import rclpy
@@ -104,10 +111,10 @@ class Probe:
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node(name, context=self.ctx)
         self.clock = -1.0
-        self.breaks: list[tuple[float, bool]] = []        # (wall time, value)
-        self.fbg_arrivals: list[tuple[float, float]] = []  # (wall time, stamp)
+        self.breaks: list[tuple[float, bool]] = []        # (sent, value)
+        self.fbg_arrivals: list[tuple[float, float]] = []  # (sent, stamp)
         self._fbg_by_stamp: dict[float, tuple] = {}
-        self.twin_first_arrival: float | None = None      # wall time (see _on_fbg)
+        self.twin_first_arrival: float | None = None      # sent (see _on_fbg)
         self.latest: dict[str, tuple[float, tuple]] = {}   # topic: (stamp, positions)
         n = self.node
         n.create_subscription(Clock, '/clock', self._on_clock, qos('clock'))
@@ -141,17 +148,17 @@ class Probe:
     def _on_clock(self, msg) -> None:
         self.clock = max(self.clock, msg.clock.sec + 1e-9 * msg.clock.nanosec)
 
-    def _on_break(self, msg) -> None:
-        self.breaks.append((time.time(), bool(msg.data)))
+    def _on_break(self, msg, info) -> None:
+        self.breaks.append((1e-9 * info['source_timestamp'], bool(msg.data)))
 
-    def _on_fbg(self, msg) -> None:
-        now = time.time()
+    def _on_fbg(self, msg, info) -> None:
+        now = 1e-9 * info['source_timestamp']
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         self.fbg_arrivals.append((now, stamp))
         self.latest[FBG] = (stamp, tuple(msg.position))
         # a second sample of one stamp with other angles: a republisher's copy reached a
-        # reader of the graph (this one); when the first did is what an intruder's
-        # detection latency counts from (test_foreign_writer)
+        # reader of the graph (this one); when the first such copy was sent is what an
+        # intruder's detection latency counts from (test_foreign_writer)
         first = self._fbg_by_stamp.setdefault(stamp, tuple(msg.position))
         if first != tuple(msg.position) and self.twin_first_arrival is None:
             self.twin_first_arrival = now
@@ -642,6 +649,10 @@ def test_dropout_in_realtime_breaks_on_wall_time(tmp_path):
         assert p.wait(lambda: p.break_reasons, 5.0)
         reason = p.break_reasons[0]
         t0 = p.fbg_arrivals[0][1]
+        # this process, at normal priority beside a SCHED_FIFO graph, can be a second
+        # behind: the last sample before the dropout is known once one after it is in
+        # (measured: a sample sent at 0.18 s arrived here at 1.12 s)
+        p.wait(lambda: p.fbg_arrivals[-1][1] >= t0 + start + length, 10.0)
         before = [a for a, st in p.fbg_arrivals if st < t0 + start]
         g.finish()
         if reason.startswith('sensor_stale') and FBG in reason and 'wall time' in reason:

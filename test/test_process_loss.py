@@ -74,8 +74,13 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
         t_kill = time.time()
         os.kill(victim, signal.SIGKILL)
         time.sleep(SETTLE_S)
-        last = w.last_after(COMMANDS, t_kill)
-        after = {c: sum(a > t_kill for a in w.arrivals[c]) for c in COMMANDS}
+        # when the controllers sent their last command (source timestamps): what this
+        # test process received after the kill was sent before it when it lags behind a
+        # fast lockstep graph (`make faults`: 145 commands per topic arrived after the
+        # kill, the last 152 ms after it)
+        last = w.last_sent_after(COMMANDS, t_kill)
+        arrived = w.last_after(COMMANDS, t_kill)
+        after = {c: sum(a > t_kill for a in w.sent[c]) for c in COMMANDS}
     finally:
         w.close()
     code = g.finish()
@@ -84,9 +89,10 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     assert reason.startswith('plant_lost') and 'plant_simulator' in reason, reason
     assert 'plant_simulator' in g.summary['lost_nodes'], g.summary['lost_nodes']
     latency_ms = 0.0 if last is None else 1e3 * (last - t_kill)
-    # the controllers stopped commanding: nothing arrived later than 100 ms after the kill
+    # the controllers stopped commanding: nothing was sent later than 100 ms after the kill
     assert_latency(f'kill -9 plant_simulator ({mode})', latency_ms,
-                   commands_after_kill=after, reason=reason.split(':')[0])
+                   commands_sent_after_kill=after, reason=reason.split(':')[0],
+                   last_arrival_ms=None if arrived is None else 1e3 * (arrived - t_kill))
 
 
 @pytest.mark.parametrize('mode', MODES)

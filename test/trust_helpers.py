@@ -146,8 +146,10 @@ class Bystander(OutsideNode):
 
 
 class Watcher(OutsideNode):
-    """Arrival times (time.time) of the commands, FBG samples and the plant's final
-    report."""
+    """When the commands, FBG samples and the plant's final report arrived here (time.time)
+    and when they were sent (the writer's DDS source timestamp, on the same system clock):
+    this process can fall behind a fast lockstep graph, and what arrives late here was
+    sent earlier. Latencies count from the sending."""
 
     def __init__(self, domain: int, realtime: bool = False) -> None:
         super().__init__(domain, 'loss_watcher')
@@ -155,26 +157,37 @@ class Watcher(OutsideNode):
         from coil_deploy.ros.inputs import message_class
         from coil_deploy.ros.qos import qos
         self.arrivals: dict[str, list[float]] = {t: [] for t in COMMANDS + (FBG,)}
+        self.sent: dict[str, list[float]] = {t: [] for t in self.arrivals}
         self.plant_final: tuple[float, dict] | None = None
         for t in self.arrivals:
             # no liveliness lease requested: matches lockstep and realtime writers
             self.node.create_subscription(message_class(BY_NAME[t].type), t,
-                                          lambda m, t=t: self.arrivals[t].append(time.time()),
+                                          lambda m, info, t=t: self._on(t, info),
                                           qos(BY_NAME[t].role))
         from diagnostic_msgs.msg import DiagnosticArray
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       qos('status'))
 
-    def _on_diag(self, msg) -> None:
+    def _on_diag(self, msg, info) -> None:
         for st in msg.status:
             kv = {v.key: v.value for v in st.values}
             if st.name == 'plant_simulator' and kv.get('finished') == 'true' \
                     and self.plant_final is None:
-                self.plant_final = (time.time(), kv)
+                # when the plant sent it (source timestamp; see the class docstring)
+                self.plant_final = (1e-9 * info['source_timestamp'], kv)
+
+    def _on(self, topic: str, info) -> None:
+        self.arrivals[topic].append(time.time())
+        self.sent[topic].append(1e-9 * info['source_timestamp'])
 
     def last_after(self, topics, t0: float) -> float | None:
         """The latest arrival on ``topics`` after ``t0``, or None."""
         late = [a for t in topics for a in self.arrivals[t] if a > t0]
+        return max(late) if late else None
+
+    def last_sent_after(self, topics, t0: float) -> float | None:
+        """The latest sending (source timestamp) on ``topics`` after ``t0``, or None."""
+        late = [s for t in topics for s in self.sent[t] if s > t0]
         return max(late) if late else None
 
 

@@ -86,13 +86,12 @@ def main(argv=None) -> int:
     try:
         result = run.execute(interrupted, timeout=args.timeout)
     finally:
-        run.shutdown()
-    if result.invalid:
-        print(f'error: invalid scenario: {result.message}', file=sys.stderr)
-        return EXIT_INVALID
-    from coil_deploy.app.orchestration import finish_run
-    return finish_run(run, result, scenario, out, record=not args.no_record,
-                      report=not args.no_report, interrupted=interrupted)
+        run.stop()              # the node processes stopped, the bag closed
+    from coil_deploy.app.orchestration import conclude
+    return conclude(run, result, scenario, out, record=not args.no_record,
+                    report=not args.no_report, interrupted=interrupted,
+                    early=((EXIT_INVALID, f'invalid scenario: {result.message}')
+                           if result.invalid else None))
 
 
 if __name__ == '__main__':

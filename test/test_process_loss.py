@@ -118,6 +118,9 @@ def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mod
     assert stopped, 'the plant sent no final report after bringup.py was killed'
     t_final, report = w.plant_final
     latency_ms = 1e3 * (t_final - t_kill)
+    # the kernel's part: the bond socket closes only once the killed process's memory is
+    # unmapped (exit_mm before exit_files); the plant's part comes after
+    closed_ms = 1e3 * (float(report['bond_closed_wall']) - t_kill)
     assert report.get('outcome') == 'break', report
     assert report.get('reason', '').startswith('orchestrator_lost'), report
     assert 'injection and base motion stopped by the plant' in report['reason'], report
@@ -148,5 +151,8 @@ def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mod
     t_plant = float(report['tick']) * 0.001 if not realtime else None
     if t_plant is not None:
         assert newest * 1e-9 >= min(1.5, t_plant - 1.0), (newest * 1e-9, t_plant)
+    assert 0.0 <= closed_ms <= latency_ms, (closed_ms, latency_ms)
     assert_latency(f'kill -9 bringup.py ({mode})', latency_ms, repaired=repaired,
-                   messages_in_bag=rosbags_count, report=report)
+                   messages_in_bag=rosbags_count, report=report,
+                   bond_closed_after_kill_ms=closed_ms,
+                   stopped_after_bond_closed_ms=latency_ms - closed_ms)

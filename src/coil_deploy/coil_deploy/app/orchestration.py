@@ -460,6 +460,13 @@ class GraphRun:
         return res
 
     def shutdown(self) -> None:
+        """Stop the node processes, close the bag (``stop``), then tear DDS down."""
+        self.stop()
+        self._close_ros()
+
+    def stop(self) -> None:
+        """The node processes stopped, the bag written and closed: what the summary needs.
+        DDS stays up until ``close_ros``."""
         if getattr(self, 'bond', None) is not None:
             self.bond.close()               # an orderly stop: the nodes are told first
         codes = self._stop_processes()
@@ -467,6 +474,19 @@ class GraphRun:
         if self.recorder is not None:
             self._flush_recorder()
             self.recorder.close()
+
+    def close_ros(self, code: int) -> None:
+        """Tear this process's DDS participant down, within lifecycle.teardown_timeout's
+        default beyond the executor's own 4 s: a teardown that hangs (rclpy's destroy calls
+        do in the nodes, about 1 in 50 stops here) has its stacks printed and the process
+        exits with ``code``, the run's, all the same (ros/exit_watchdog.py). Called once
+        the summary is written: a `make faults` bringup.py whose run had ended did not exit
+        within 150 s, and wrote no summary (2026-12-20; where it hung was not captured)."""
+        from coil_deploy.ros.exit_watchdog import ExitDeadline, teardown_timeout_default
+        with ExitDeadline(teardown_timeout_default() + 4.0, code=code):
+            self._close_ros()
+
+    def _close_ros(self) -> None:
         if self.executor is not None:
             self._stop_spin = True
             self._spin_thread.join(timeout=2.0)
@@ -579,6 +599,26 @@ class GraphRun:
                 'simulated_time_s': res.sim_time,
                 'real_time_factor': res.sim_time / res.wall_time if res.wall_time else None,
                 **extra}
+
+
+def conclude(run: 'GraphRun', result: Result, scenario, out: Path, record: bool,
+             report: bool, interrupted: threading.Event,
+             early: tuple[int, str] | None = None) -> int:
+    """After ``run.stop()`` (the node processes stopped, the bag closed): the summary and
+    the report (finish_run), or the early exit ``early`` (exit code, error), then this
+    process's DDS torn down last, within its deadline (GraphRun.close_ros); the exit code.
+    Shared by bringup.py and start_plant."""
+    code = EXIT_FAILURE
+    try:
+        if early is not None:
+            code, message = early
+            print(f'error: {message}', file=sys.stderr)
+        else:
+            code = finish_run(run, result, scenario, out, record=record, report=report,
+                              interrupted=interrupted)
+    finally:
+        run.close_ros(code)
+    return code
 
 
 def finish_run(run: 'GraphRun', result: Result, scenario, out: Path, record: bool,

@@ -31,7 +31,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from coil_deploy.contract.graph import NODE_NAMES
-from coil_deploy.app.orchestration import GraphRun, Result, finish_run
+from coil_deploy.app.orchestration import GraphRun, Result, conclude
 from coil_deploy.contract.exit_codes import EXIT_FAILURE, EXIT_INVALID
 from coil_deploy.core.params.views import params
 
@@ -176,12 +176,10 @@ def main(argv=None) -> int:
         else:
             result = run.execute(interrupted, timeout=args.timeout)
     finally:
-        run.shutdown()
-    if missing:
-        print(f'error: {result.message}', file=sys.stderr)
-        return EXIT_FAILURE
-    return finish_run(run, result, scenario, out, record=not args.no_record,
-                      report=not args.no_report, interrupted=interrupted)
+        run.stop()              # the node processes stopped, the bag closed
+    return conclude(run, result, scenario, out, record=not args.no_record,
+                    report=not args.no_report, interrupted=interrupted,
+                    early=(EXIT_FAILURE, result.message) if missing else None)
 
 
 if __name__ == '__main__':

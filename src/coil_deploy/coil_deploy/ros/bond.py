@@ -95,6 +95,7 @@ class BondWatch:
         self.connected = False
         self.connected_at: float | None = None
         self.lost_at: float | None = None
+        self.lost_wall: float | None = None     # the same, time.time() (for reports)
         self.ended = False
         self.sock: socket.socket | None = None
 
@@ -120,7 +121,7 @@ class BondWatch:
         if data == BYE:
             self.ended = True
         else:
-            self.lost_at = time.monotonic()
+            self.lost_at, self.lost_wall = time.monotonic(), time.time()
 
     @property
     def lost(self) -> bool:

@@ -7,7 +7,9 @@ waits until the torque, base velocity, injection and supervisor status stamped k
 arrived, applies them and integrates to the next control tick. Realtime
 (ros/plant_realtime.py): a loop thread integrates the ticks due on a 1 ms wall grid,
 commands held between arrivals. A break, or a supervisor gone (the dead-man switch,
-core/safety/deadman.py), stops injection and base motion at once.
+core/safety/deadman.py), stops injection and base motion at once; the plant's own stops
+(the dead-man switch, an intruder on /safety/*, the orchestrator gone) are
+ros/plant_stops.py.
 """
 
 from __future__ import annotations
@@ -27,12 +29,13 @@ from coil_deploy.core.params.views import params
 from coil_deploy.ros.managed import ManagedNode
 from coil_deploy.ros.plant_lockstep import LockstepDriving
 from coil_deploy.ros.plant_realtime import RealtimeDriving
+from coil_deploy.ros.plant_stops import PlantStops
 
 from coil_deploy.contract import wire
 from coil_deploy.bag.encoders import encode
 from coil_deploy.bag.markers import RclpyBackend
-from coil_deploy.contract.topics import (ARM_TICKS, BOND_ORCHESTRATOR, BOND_PLANT, FBG_JOINTS,
-                                         LIVELINESS_GRACE_S, RECORDER_PROGRESS)
+from coil_deploy.contract.topics import (BOND_ORCHESTRATOR, BOND_PLANT, FBG_JOINTS,
+                                         RECORDER_PROGRESS)
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
 from coil_deploy.core.growth.source import profile_for_node
@@ -40,8 +43,6 @@ from coil_deploy.core.loop.schedule import Schedule
 from coil_deploy.core.loop.steps import CLOCK, FBG, FLUORO, PlantStep
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
-from coil_deploy.core.safety.deadman import SUPERVISOR, DeadmanSwitch
-from coil_deploy.core.safety.liveness import LivenessPolicy
 from coil_deploy.core.safety.sensor_checks import resends_allowed
 from coil_deploy.ros.bond import BondServer, BondWatch
 from coil_deploy.ros.inputs import (TickInputs, bool_value, joint_values, status_broken,
@@ -55,7 +56,7 @@ from coil_deploy.ros.runner import run_node
 NAME = 'plant_simulator'
 
 
-class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
+class PlantSimulator(PlantStops, LockstepDriving, RealtimeDriving, ManagedNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NAME, **node_kwargs)
         v = declare_scenario_parameters(self, NAME)
@@ -86,12 +87,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         self._sent_tick = -1
         self._resends: dict[int, int] = {}     # tick -> re-sends of its samples
         self.torque, self.wdot, self.injection, self.status = (TickInputs() for _ in range(4))
-        # the dead-man switch's rules (core/safety/deadman.py)
-        self.deadman = DeadmanSwitch(
-            LivenessPolicy(LIVELINESS_GRACE_S, p.supervisor.node_silence),
-            p.supervisor.heartbeat_timeout, ARM_TICKS * self.P, p.graph.liveliness_lease,
-            self.realtime)
-        self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
+        self.init_stops()
         self.held: set[int] = set()         # commands held after a break (lost nodes)
         self.recorder_lag = int(round(p.sim.recorder_lag / self.sched.h))
         self.recorded_tick = -1
@@ -108,7 +104,6 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         self.stall_recovery = p.lockstep.stall_recovery
         self.max_resends = resends_allowed(v)   # re-sends of one stalled tick
         self._wait_tick, self._wait_wall = -1, 0.0
-        self.deadman_reason = ''
         self.get_logger().info(f'constructed ({"realtime" if self.realtime else "lockstep"}), '
                                f'T = {p.scenario.duration} s, control every {self.P} ticks')
 
@@ -181,97 +176,9 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         self.profile.since_tick('status')
         self._on_input()
 
-    def _on_supervisor_liveliness(self, topic: str, event) -> None:
-        """The verdicts' writer lost or regained liveliness (the dead-man switch's second
-        line)."""
-        now = time.monotonic()
-        if event.alive_count > 0:
-            if self.deadman.liveliness(True, now):
-                self.get_logger().warning('/safety/status: writer alive again after a '
-                                          'liveliness loss (a lease missed under load, '
-                                          'not the supervisor; counted, not logged again)')
-        elif event.not_alive_count_change > 0:
-            self.deadman.liveliness(False, now)
-
-    def _check_supervisor(self) -> None:
-        """Is the supervisor's process gone (core/safety/deadman.py, lines 1 and 2)?"""
-        if not self.started or self.finished:
-            return
-        self.supervisor_bond.poll()
-        k = self.plant.tick
-        how = self.deadman.gone(
-            time.monotonic(), bond_lost=self.supervisor_bond.lost,
-            bond_connected=self.supervisor_bond.connected,
-            last_verdict=self.last_arrival.get(SUPERVISOR),
-            latest_verdict_tick=self.status.latest_tick,
-            verdict_missing=k % self.P == 0 and self.status.get(k) is None)
-        if how:
-            self._deadman(how)
-
-    def _deadman(self, how: str) -> None:
-        if not self.started or self.finished or self.deadman_reason:
-            return
-        k = self.plant.tick
-        # dead-man switch: injection and base motion stop (realtime: the run ends
-        # post_break later; lockstep cannot go on without verdicts and ends now)
-        if self.realtime:
-            self.step.stop(k)
-        else:
-            self.plant.stop()
-        self.deadman_reason = self.deadman.reason(how, k * self.sched.h)
-        self.get_logger().error(self.deadman_reason)
-        if not self.realtime:
-            self._finish()
-
     def _on_break(self, data: bytes) -> None:
         if bool_value(data) and self.realtime:
             self.step.stop(self.plant.tick)
-
-    # -- trust and process loss ----------------------------------------------------------
-    def on_foreign_writer(self, finding) -> None:
-        """A foreign writer on /safety/* (ros/writers.py): the verdicts can no longer be
-        trusted: stop injection and base motion now (as the dead-man switch does)."""
-        if not finding.topic.startswith('/safety/'):
-            return                          # commands: dropped; the supervisor breaks
-        if self.realtime:
-            with self._rt_lock:
-                self._stop_on_its_own(finding.text, end=False)
-        else:
-            # lockstep ends now: the controllers stop commanding on any /safety/* intruder
-            # (ros/control_node.py), so no tick after this one could be computed
-            self._stop_on_its_own(finding.text, end=True)
-
-    def _stop_on_its_own(self, why: str, end: bool) -> None:
-        """Injection and base motion stop; ``end``: the procedure ends now (lockstep cannot
-        go on without trusted verdicts, nor anything without the orchestrator)."""
-        if not self.started or self.finished or self.deadman_reason:
-            return
-        self.step.stop(self.plant.tick)
-        self.plant.stop()
-        self.deadman_reason = f'{why}: injection and base motion stopped by the plant'
-        self.get_logger().error(self.deadman_reason)
-        if end:
-            self._finish()
-
-    def _watch_orchestrator(self) -> None:
-        """10 ms: the orchestrator's bond closed without a goodbye: bringup.py (and its
-        recorder) is gone; stop the procedure, then leave (nobody else will stop us)."""
-        watch = self.orchestrator_bond
-        watch.poll()
-        if not watch.lost:
-            return
-        ago = time.monotonic() - watch.lost_at
-        if self.started and not self.finished:
-            why = (f'orchestrator_lost: bringup.py (the orchestrator and the recorder) is gone '
-                   f'(its bond socket closed; seen {ago * 1e3:.0f} ms later)')
-            if self.realtime:
-                with self._rt_lock:
-                    self._stop_on_its_own(why, end=True)
-            else:
-                self._stop_on_its_own(why, end=True)
-        stop = self.__dict__.get('stop_event')
-        if ago > 0.5 and stop is not None and not stop.is_set():
-            stop.set()                      # the final report had time to go out
 
     def _on_start(self, request, response):
         if not self.active:
@@ -335,6 +242,7 @@ class PlantSimulator(LockstepDriving, RealtimeDriving, ManagedNode):
         values = [('finished', 'true'), ('outcome', outcome), ('tick', str(k))]
         if self.deadman_reason:
             values.append(('reason', self.deadman_reason))
+            values += self.deadman_values
         if self.realtime:
             values += self._realtime_values()
         self.pub['/diagnostics'].publish(wire.diagnostics(ns, [wire.status_entry(

@@ -1,0 +1,128 @@
+"""The plant's own stops: injection and base motion stop without a break from the
+supervisor when the verdicts cannot be had or trusted.
+
+* the dead-man switch (core/safety/deadman.py): the supervisor's process gone (its bond
+  closed, line 1) or its verdicts' writer not alive and a verdict due and missing (line
+  2); lockstep ends the procedure at once, realtime post_break later;
+* a foreign writer on /safety/* (ros/writers.py): the verdicts are no longer trusted;
+* the orchestrator gone (bringup.py and the recorder it holds: its bond closed without a
+  goodbye): the procedure ends here, then the process leaves, since nobody else will
+  stop it.
+
+A mixin of ros/nodes/plant_simulator.py; the final report (``_finish``) carries the
+reason (``deadman_reason``) and its values.
+"""
+
+from __future__ import annotations
+
+import time
+
+from coil_deploy.contract.topics import ARM_TICKS, LIVELINESS_GRACE_S
+from coil_deploy.core.safety.deadman import SUPERVISOR, DeadmanSwitch
+from coil_deploy.core.safety.liveness import LivenessPolicy
+from coil_deploy.ros.bond import BondWatch
+
+
+class PlantStops:
+    """Mixed into the plant node."""
+
+    def init_stops(self) -> None:
+        p = self.p
+        # the dead-man switch's rules (core/safety/deadman.py)
+        self.deadman = DeadmanSwitch(
+            LivenessPolicy(LIVELINESS_GRACE_S, p.supervisor.node_silence),
+            p.supervisor.heartbeat_timeout, ARM_TICKS * self.P, p.graph.liveliness_lease,
+            self.realtime)
+        self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
+        self.deadman_reason = ''
+        self.deadman_values: list[tuple[str, str]] = []     # in the final report
+
+    def _on_supervisor_liveliness(self, topic: str, event) -> None:
+        """The verdicts' writer lost or regained liveliness (the dead-man switch's second
+        line)."""
+        now = time.monotonic()
+        if event.alive_count > 0:
+            if self.deadman.liveliness(True, now):
+                self.get_logger().warning('/safety/status: writer alive again after a '
+                                          'liveliness loss (a lease missed under load, '
+                                          'not the supervisor; counted, not logged again)')
+        elif event.not_alive_count_change > 0:
+            self.deadman.liveliness(False, now)
+
+    def _check_supervisor(self) -> None:
+        """Is the supervisor's process gone (core/safety/deadman.py, lines 1 and 2)?"""
+        if not self.started or self.finished:
+            return
+        self.supervisor_bond.poll()
+        k = self.plant.tick
+        how = self.deadman.gone(
+            time.monotonic(), bond_lost=self.supervisor_bond.lost,
+            bond_connected=self.supervisor_bond.connected,
+            last_verdict=self.last_arrival.get(SUPERVISOR),
+            latest_verdict_tick=self.status.latest_tick,
+            verdict_missing=k % self.P == 0 and self.status.get(k) is None)
+        if how:
+            self._deadman(how)
+
+    def _deadman(self, how: str) -> None:
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        k = self.plant.tick
+        # dead-man switch: injection and base motion stop (realtime: the run ends
+        # post_break later; lockstep cannot go on without verdicts and ends now)
+        if self.realtime:
+            self.step.stop(k)
+        else:
+            self.plant.stop()
+        self.deadman_reason = self.deadman.reason(how, k * self.sched.h)
+        self.get_logger().error(self.deadman_reason)
+        if not self.realtime:
+            self._finish()
+
+    def on_foreign_writer(self, finding) -> None:
+        """A foreign writer on /safety/* (ros/writers.py): the verdicts can no longer be
+        trusted: stop injection and base motion now (as the dead-man switch does)."""
+        if not finding.topic.startswith('/safety/'):
+            return                          # commands: dropped; the supervisor breaks
+        if self.realtime:
+            with self._rt_lock:
+                self._stop_on_its_own(finding.text, end=False)
+        else:
+            # lockstep ends now: the controllers stop commanding on any /safety/* intruder
+            # (ros/control_node.py), so no tick after this one could be computed
+            self._stop_on_its_own(finding.text, end=True)
+
+    def _stop_on_its_own(self, why: str, end: bool) -> None:
+        """Injection and base motion stop; ``end``: the procedure ends now (lockstep cannot
+        go on without trusted verdicts, nor anything without the orchestrator)."""
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        self.step.stop(self.plant.tick)
+        self.plant.stop()
+        self.deadman_reason = f'{why}: injection and base motion stopped by the plant'
+        self.get_logger().error(self.deadman_reason)
+        if end:
+            self._finish()
+
+    def _watch_orchestrator(self) -> None:
+        """10 ms: the orchestrator's bond closed without a goodbye: bringup.py (and its
+        recorder) is gone; stop the procedure, then leave (nobody else will stop us)."""
+        watch = self.orchestrator_bond
+        watch.poll()
+        if not watch.lost:
+            return
+        ago = time.monotonic() - watch.lost_at
+        if self.started and not self.finished:
+            why = (f'orchestrator_lost: bringup.py (the orchestrator and the recorder) is gone '
+                   f'(its bond socket closed; seen {ago * 1e3:.0f} ms later)')
+            # when the kernel closed it (a process killed with -9 has its memory unmapped
+            # first): the final report says, so a latency can be told apart
+            self.deadman_values = [('bond_closed_wall', f'{watch.lost_wall:.6f}')]
+            if self.realtime:
+                with self._rt_lock:
+                    self._stop_on_its_own(why, end=True)
+            else:
+                self._stop_on_its_own(why, end=True)
+        stop = self.__dict__.get('stop_event')
+        if ago > 0.5 and stop is not None and not stop.is_set():
+            stop.set()                      # the final report had time to go out

@@ -459,11 +459,6 @@ class GraphRun:
                 f'{n} (exit {c}: {self._log_tail(n)})' for n, c in dead.items())
         return res
 
-    def shutdown(self) -> None:
-        """Stop the node processes, close the bag (``stop``), then tear DDS down."""
-        self.stop()
-        self._close_ros()
-
     def stop(self) -> None:
         """The node processes stopped, the bag written and closed: what the summary needs.
         DDS stays up until ``close_ros``."""
@@ -484,16 +479,13 @@ class GraphRun:
         within 150 s, and wrote no summary (2026-12-20; where it hung was not captured)."""
         from coil_deploy.ros.exit_watchdog import ExitDeadline, teardown_timeout_default
         with ExitDeadline(teardown_timeout_default() + 4.0, code=code):
-            self._close_ros()
-
-    def _close_ros(self) -> None:
-        if self.executor is not None:
-            self._stop_spin = True
-            self._spin_thread.join(timeout=2.0)
-            self.executor.shutdown(timeout_sec=2.0)
-        if self.context is not None:
-            import rclpy
-            rclpy.try_shutdown(context=self.context)
+            if self.executor is not None:
+                self._stop_spin = True
+                self._spin_thread.join(timeout=2.0)
+                self.executor.shutdown(timeout_sec=2.0)
+            if self.context is not None:
+                import rclpy
+                rclpy.try_shutdown(context=self.context)
 
     def _flush_recorder(self, timeout: float = RECORDER_FLUSH_S) -> None:
         """Each node waited for the recorder's acknowledgements before exiting; what was

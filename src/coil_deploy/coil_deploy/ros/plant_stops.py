@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import time
 
-from coil_deploy.contract.topics import ARM_TICKS, LIVELINESS_GRACE_S
+from rclpy.clock import Clock as RosClock, ClockType
+
+from coil_deploy.contract.topics import ARM_TICKS, BOND_ORCHESTRATOR, LIVELINESS_GRACE_S
 from coil_deploy.core.safety.deadman import SUPERVISOR, DeadmanSwitch
 from coil_deploy.core.safety.liveness import LivenessPolicy
 from coil_deploy.ros.bond import BondWatch
@@ -36,6 +38,13 @@ class PlantStops:
         self.supervisor_bond = BondWatch('safety_supervisor')     # the dead-man's first line
         self.deadman_reason = ''
         self.deadman_values: list[tuple[str, str]] = []     # in the final report
+
+    def start_stops(self) -> None:
+        """On configure: watch the orchestrator's bond (bringup.py, which holds the
+        recorder): gone mid-run, the procedure stops here on its own."""
+        self.orchestrator_bond = BondWatch(BOND_ORCHESTRATOR)
+        self.create_timer(0.01, self._watch_orchestrator,
+                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def _on_supervisor_liveliness(self, topic: str, event) -> None:
         """The verdicts' writer lost or regained liveliness (the dead-man switch's second

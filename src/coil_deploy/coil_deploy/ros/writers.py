@@ -65,9 +65,7 @@ class WriterGuard:
         self.nameless: dict[bytes, float] = {}      # GID -> monotonic first seen
         self.suspect: set[str] = set()
         self.dropped = 0
-        self._reported_dropped = 0
-        self._reported_present = 0
-        self._reported_matched: dict[str, tuple[int, int]] = {}
+        self._reported: tuple = (0, 0, {})    # (dropped, foreign present, matched) sent
         self.findings: list = []
         self.unnamed: dict = {}     # (topic, GID key) -> a finding that named no node
         self.activation_asked: float | None = None
@@ -169,15 +167,14 @@ class WriterGuard:
             return
         for topic in self.expected:
             self.refresh(topic)
-        present = len(self.ids.foreign_present())
-        matched = self.matched_writers()
-        if self.ids.active and (self.dropped != self._reported_dropped
-                                or present != self._reported_present
-                                or matched != self._reported_matched):
-            # (also when a foreign writer left: the supervisor's /safety/reset waits for it;
-            # and when a writer was matched or pinned: see matched_writers)
-            self._reported_dropped, self._reported_present = self.dropped, present
-            self._reported_matched = matched
+        if not self.ids.active:
+            return
+        # reported when a count changed: also when a foreign writer left (the supervisor's
+        # /safety/reset waits for it), and when a writer was matched or pinned
+        # (matched_writers)
+        state = (self.dropped, len(self.ids.foreign_present()), self.matched_writers())
+        if state != self._reported:
+            self._reported = state
             self.report(None)
 
     def matched(self, topic: str, event) -> None:

@@ -34,7 +34,7 @@ from coil_deploy.ros.plant_stops import PlantStops
 from coil_deploy.contract import wire
 from coil_deploy.bag.encoders import encode
 from coil_deploy.bag.markers import RclpyBackend
-from coil_deploy.contract.topics import (BOND_ORCHESTRATOR, BOND_PLANT, FBG_JOINTS,
+from coil_deploy.contract.topics import (BOND_PLANT, FBG_JOINTS,
                                          RECORDER_PROGRESS)
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.growth.rate import growth_from_values
@@ -44,7 +44,7 @@ from coil_deploy.core.loop.steps import CLOCK, FBG, FLUORO, PlantStep
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.plant.physics import plant_from_values
 from coil_deploy.core.safety.sensor_checks import resends_allowed
-from coil_deploy.ros.bond import BondServer, BondWatch
+from coil_deploy.ros.bond import BondServer
 from coil_deploy.ros.inputs import (TickInputs, bool_value, joint_values, status_broken,
                                     subscribe, tick_of, vector_values)
 from coil_deploy.ros.parameters import declare_mode, declare_scenario_parameters
@@ -125,12 +125,9 @@ class PlantSimulator(PlantStops, LockstepDriving, RealtimeDriving, ManagedNode):
                                      qos(RECORDER_PROGRESS.role))
         subscribe(self, '/safety/break', self._on_break)
         # process bonds (ros/bond.py): the controllers and the supervisor learn at once
-        # that this process is gone; this one watches the orchestrator (bringup.py, which
-        # holds the recorder): gone mid-run, the procedure stops here on its own
+        # that this process is gone; it watches the orchestrator's (ros/plant_stops.py)
         self.bond = BondServer(BOND_PLANT)
-        self.orchestrator_bond = BondWatch(BOND_ORCHESTRATOR)
-        self.create_timer(0.01, self._watch_orchestrator,
-                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        self.start_stops()
         self.create_service(Trigger, '/plant/start', self._on_start)
         self.create_service(Trigger, '/plant/stop', self._on_stop)
         # The timers idle until /plant/start (created here, in the configure transition's

@@ -124,6 +124,8 @@ class Probe:
         from diagnostic_msgs.msg import DiagnosticArray
         self.break_reasons: list[str] = []
         self.matched: dict[tuple[str, str], tuple[int, int]] = {}   # (node, topic): counts
+        # (node, topic) -> every system time its reader reported a new match at
+        self.matched_at: dict[tuple[str, str], set[float]] = {}
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                               topic_qos('/diagnostics'))
         # A writer on the sensors only where a test injects (writer identity, ros/writers.py:
@@ -175,6 +177,9 @@ class Probe:
                     if key.startswith('writers_matched/'):
                         m, p = re.match(r'(\d+) matched, (\d+) pinned', value).groups()
                         self.matched[(node, key[len('writers_matched'):])] = (int(m), int(p))
+                    elif key.startswith('writers_matched_at/'):
+                        self.matched_at.setdefault((node, key[len('writers_matched_at'):]),
+                                                   set()).add(float(value))
             if st.name == 'safety_supervisor' and kv.get('broken') == 'true':
                 self.break_reasons.append(kv.get('reason', st.message))
 
@@ -196,6 +201,14 @@ class Probe:
         from coil_deploy.contract.sros2_policy import edges
         return all(min(self.matched.get((n, topic), (0, 0))) >= writers
                    for n in edges()[topic][1])
+
+    def first_match_after(self, topic: str, since: float) -> float | None:
+        """The earliest time a reader of the graph reported a new match on ``topic`` after
+        ``since`` (a new writer's samples could reach that node from then; None if no node
+        has reported one)."""
+        times = [t for (_, tp), ts in list(self.matched_at.items()) if tp == topic
+                 for t in ts if t > since]
+        return min(times, default=None)
 
     def broken_since(self) -> float | None:
         return next((t for t, v in self.breaks if v), None)

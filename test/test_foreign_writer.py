@@ -49,6 +49,20 @@ def _start(intruder, t_break: float) -> float:
     return intruder.first_sent if intruder.first_sent is not None else intruder.created
 
 
+def _reachable_since(g: Graph, topic: str, intruder) -> float | None:
+    """When the intruder's messages could first reach a node of the graph: the first new
+    match any node's reader reported on ``topic`` after the intruder was made
+    (`writers_matched_at`, ros/writers.py; None if none was reported)."""
+    return g.probe.first_match_after(topic, intruder.created)
+
+
+def _since(intruder, matched: float | None, t_break: float) -> float:
+    """The start of an injector's latency: its message, or the graph's first match of its
+    writer if that came later (the message reached no node before it)."""
+    start = _start(intruder, t_break)
+    return start if matched is None else max(start, matched)
+
+
 def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str:
     assert code == 3, g.err
     reason = g.summary['break']['reason']
@@ -73,6 +87,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
         t_break = g.probe.broken_since()
         time.sleep(0.3)
         arrived = g.probe.twin_first_arrival
+        matched = _reachable_since(g, FBG, rep)
         # present until the graph has ended: a participant that learns its name late (DDS
         # discovery, above) can still name it (a run whose republisher left 0.3 s after the
         # break had it named by GID only)
@@ -81,22 +96,22 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
         rep.close()
     assert seen, g.err
     _assert_foreign_break(g, code, FBG, 'fbg_republisher')
-    # from its first message or, when the break came first, from its appearance (its
-    # publisher matched a reader: DDS discovery before that is not the graph's)
-    # it never sent: the break came on its appearance (then only created_to_break is
-    # measured: it includes DDS discovery, 35 to 475 ms here)
-    # Counted from the first of its messages that reached a reader of the graph (the
-    # probe's: a stamp seen twice with other angles), else from its first message. Its
-    # writer matching the nodes' readers is not enough: a node's reader takes nothing from
-    # a writer it has not matched yet, and DDS discovery is not symmetric: a CI run's
-    # republisher sent 550 messages over 1.9 s (119 here over 1.3 s, with every reader
-    # matched on its side) before the supervisor's participant learnt of its writer
-    # (Fast DDS repairs a lost discovery message at its next heartbeat, up to 3 s later);
-    # the supervisor broke as soon as it had ("appeared (nothing sent yet)")
-    start = arrived if arrived is not None else _start(rep, t_break)
+    # Counted from when its messages could first reach a node of the graph: the first new
+    # match any node's reader reported on /diagnostics after it was made (`writers_matched_at`,
+    # ros/writers.py), or its first message if that came later; negative when the break came
+    # before it sent (on its appearance). DDS discovery before that match is not the
+    # graph's, and it is not symmetric: a fresh-clone CI run's republisher was heard by the
+    # test's probe 1686 ms before the break, with 548 messages sent, while no participant of
+    # the graph had matched it yet (Fast DDS repairs a lost discovery message only at a later
+    # heartbeat); a reader that has not matched a writer takes nothing from it. Should no
+    # node have reported a match, it counts from the first copy the probe heard.
+    start = (max(matched, rep.first_sent or matched) if matched is not None
+             else arrived if arrived is not None else _start(rep, t_break))
     latency_ms = 1e3 * (t_break - start) if rep.first_sent is not None else 0.0
     assert_latency(f'2 mrad FBG republisher ({mode})', latency_ms, nonnegative=False,
                    sent=rep.sent, sent_matched=rep.sent_matched,
+                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
+                       t_break - matched),
                    first_arrival_to_break_ms=None if arrived is None else 1e3 * (t_break
                                                                                 - arrived),
                    first_sent_to_break_ms=1e3 * (t_break - (rep.first_sent or t_break)),
@@ -125,13 +140,16 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
         refused = g.probe.reset() if seen and g.proc.poll() is None else None
+        matched = _reachable_since(g, topic, inj)
     finally:
         inj.close()
     code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'base_impostor')
-    latency_ms = 1e3 * (t_break - _start(inj, t_break))
+    latency_ms = 1e3 * (t_break - _since(inj, matched, t_break))
     assert_latency(f'foreign TwistStamped on {topic} ({mode})', latency_ms, nonnegative=False,
+                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
+                       t_break - matched),
                    created_to_break_ms=1e3 * (t_break - inj.created))
     if refused is not None:             # (the run may have ended before the call)
         assert not refused.success and 'foreign_publisher' in refused.message, \
@@ -152,13 +170,16 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
         seen = g.probe.wait(lambda: g.probe.broken_since() is not None, 30.0)
         t_break = g.probe.broken_since()
         time.sleep(0.5)             # present a little longer: the graph learns its name
+        matched = _reachable_since(g, topic, inj)
     finally:
         inj.close()
     code = g.finish()
     assert seen, g.err
     _assert_foreign_break(g, code, topic, 'break_clearer')
-    latency_ms = 1e3 * (t_break - _start(inj, t_break))
+    latency_ms = 1e3 * (t_break - _since(inj, matched, t_break))
     assert_latency('foreign Bool false on /safety/break', latency_ms, nonnegative=False,
+                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
+                       t_break - matched),
                    created_to_break_ms=1e3 * (t_break - inj.created))
     # the plant did not take the intruder's word: the procedure ended in the break (when
     # the plant's own participant discovered the intruder first, it stopped on its own;

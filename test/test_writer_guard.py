@@ -57,3 +57,26 @@ def test_a_new_nameless_writer_is_still_suspect():
     node.graph[FBG] = [('plant_simulator', '/', PLANT_GID), (UNKNOWN[0], UNKNOWN[1], other)]
     guard.refresh(FBG)
     assert not guard.admit(FBG) and FBG in guard.suspect and guard.dropped == 1
+
+
+def test_a_new_match_is_reported_with_when_it_happened():
+    """A reader's new match is stamped (system time) and reported on /diagnostics as
+    writers_matched_at<topic>: what an intruder's detection latency counts from
+    (test_foreign_writer); a writer leaving (a negative change) does not move it."""
+    import time
+    node, guard = active_guard()
+    sent = []
+    node.context = SimpleNamespace(ok=lambda: True)
+    node.pub_diag = SimpleNamespace(publish=sent.append)
+    node.get_clock = lambda: SimpleNamespace(now=lambda: SimpleNamespace(nanoseconds=0))
+    before = time.time()
+    guard.matched(FBG, SimpleNamespace(current_count_change=1))
+    at = guard.matched_wall[FBG]
+    assert before <= at <= time.time()
+    guard.matched(FBG, SimpleNamespace(current_count_change=-1))
+    assert guard.matched_wall[FBG] == at
+    guard.poll()                                    # the state changed: reported
+    from coil_deploy.contract import cdr
+    _, statuses = cdr.read_diagnostic_array(sent[-1])
+    values = dict(statuses[0][4])
+    assert float(values[f'writers_matched_at{FBG}']) == round(at, 6)

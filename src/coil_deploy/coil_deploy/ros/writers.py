@@ -65,10 +65,15 @@ class WriterGuard:
         self.nameless: dict[bytes, float] = {}      # GID -> monotonic first seen
         self.suspect: set[str] = set()
         self.dropped = 0
-        self._reported: tuple = (0, 0, {})    # (dropped, foreign present, matched) sent
+        self._reported: tuple = (0, 0, {}, ())   # (dropped, foreign, matched, when) sent
         self.findings: list = []
         self.unnamed: dict = {}     # (topic, GID key) -> a finding that named no node
         self.activation_asked: float | None = None
+        # input topic -> system time (time.time()) of its reader's latest new match: when a
+        # writer's samples could first reach this node (an outside tool, a test, counts an
+        # intruder's detection latency from the first such match in the graph: DDS
+        # discovery before it is not the graph's)
+        self.matched_wall: dict[str, float] = {}
         self._judge_nameless = False
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         # created in the node's __init__ (the first subscribe): the events executor takes
@@ -172,13 +177,16 @@ class WriterGuard:
         # reported when a count changed: also when a foreign writer left (the supervisor's
         # /safety/reset waits for it), and when a writer was matched or pinned
         # (matched_writers)
-        state = (self.dropped, len(self.ids.foreign_present()), self.matched_writers())
+        state = (self.dropped, len(self.ids.foreign_present()), self.matched_writers(),
+                 tuple(sorted(self.matched_wall.items())))
         if state != self._reported:
             self._reported = state
             self.report(None)
 
     def matched(self, topic: str, event) -> None:
         """A publisher matched (or left) one of our subscriptions: look now."""
+        if getattr(event, 'current_count_change', 0) > 0:
+            self.matched_wall[topic] = time.time()
         self.refresh(topic)
 
     def matched_writers(self) -> dict[str, tuple[int, int]]:
@@ -279,6 +287,8 @@ class WriterGuard:
         values = [('writers_dropped_total', str(self.dropped))] + self.ids.diagnostic_values()
         values += [(f'writers_matched{topic}', f'{m} matched, {p} pinned')
                    for topic, (m, p) in sorted(self.matched_writers().items())]
+        values += [(f'writers_matched_at{topic}', f'{t:.6f}')
+                   for topic, t in sorted(self.matched_wall.items())]
         if finding is not None:
             values += [('code', finding.code), ('topic', finding.topic),
                        ('intruder', finding.writer.describe())]

@@ -10,12 +10,16 @@ from __future__ import annotations
 
 import time
 
+from rclpy.clock import Clock as RosClock, ClockType
 from std_msgs.msg import Header
 
 from coil_deploy.contract.graph import WIRING
+from coil_deploy.contract.topics import RECORDER_PROGRESS
 from coil_deploy.core.loop.steps import CLOCK, FBG, FLUORO, INJECTION, STATUS, TORQUE, WDOT
+from coil_deploy.core.safety.sensor_checks import resends_allowed
 from coil_deploy.ros.inputs import tick_of
 from coil_deploy.ros.publications import repeating
+from coil_deploy.ros.qos import qos
 
 # after a break, a missing command is awaited this long before it is held (a live node's
 # comes within milliseconds; two of the 30 ms leases this was first measured with)
@@ -23,6 +27,33 @@ HOLD_AFTER_S = 0.06
 
 
 class LockstepDriving:
+    def init_lockstep(self) -> None:
+        """The driver's state (in the constructor, both modes: the callbacks read it)."""
+        p = self.p
+        self.stall_recovery = p.lockstep.stall_recovery
+        self.max_resends = resends_allowed(self.values)     # re-sends of one stalled tick
+        self._resends: dict[int, int] = {}      # tick -> re-sends of its samples
+        self._wait_tick, self._wait_wall = -1, 0.0
+        self.held: set[int] = set()             # commands held after a break (lost nodes)
+        self.recorder_lag = int(round(p.sim.recorder_lag / self.sched.h))
+        self.recorded_tick = -1
+        self._first_tick_pending = False        # tick 0 waits for matched readers
+
+    def configure_lockstep(self) -> None:
+        """The recorder's progress (flow control) and the driver's steady timers; they
+        idle until /plant/start (created in the configure transition's callback: the
+        EventsExecutor of rclpy 7.1.6 takes them, measured)."""
+        if self.recorder_lag:
+            self.create_subscription(Header, RECORDER_PROGRESS.name, self._on_recorder,
+                                     qos(RECORDER_PROGRESS.role))
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)   # not sim time: it stalls
+        self.create_timer(self.stall_recovery / 4, self._resend_if_stalled, clock=steady)
+        self.create_timer(0.005, self._watch, clock=steady)
+
+    def start_lockstep(self) -> None:
+        self._first_tick_pending = True         # sent by _watch once the readers match
+        self._watch()
+
     def _on_recorder(self, msg: Header) -> None:
         self.recorded_tick = tick_of(msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec,
                                      self.h_ns)

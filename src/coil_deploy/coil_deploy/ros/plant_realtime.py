@@ -6,9 +6,11 @@ A mixin of ros/nodes/plant_simulator.py's PlantSimulator, whose state it drives.
 
 from __future__ import annotations
 
+import threading
 import time
 
 from coil_deploy.ros.profiling import realtime_report
+from coil_deploy.ros.realtime import DeadlineLoop
 from coil_deploy.ros.writers import guard_of
 
 REALTIME_WARMUP_S = 0.5     # the longest warm-up before the 1 ms grid starts
@@ -16,7 +18,42 @@ WARMUP_ANSWERS = 25         # ... ended by this many FBG samples in a row answer
 WARMUP_ANSWER_S = 0.002     # ... each within this time (one control period)
 
 
+# the plant's callbacks that touch its state: in realtime each holds the loop's lock
+LOCKED_CALLBACKS = ('_on_torque', '_on_wdot', '_on_injection', '_on_status', '_on_break',
+                    '_on_stop', '_on_supervisor_liveliness')
+
+
 class RealtimeDriving:
+    def init_realtime(self) -> None:
+        """The driver's state (in the constructor, both modes: the callbacks read it)."""
+        # realtime: physics runs in its own loop thread (_realtime_pass); every callback
+        # that touches the plant's state holds this lock, as each loop pass does
+        self._rt_lock = threading.Lock()
+        self._rt_loop, self._rt_thread = None, None
+        if self.realtime:
+            for name in LOCKED_CALLBACKS:
+                setattr(self, name, self._locked(getattr(self, name)))
+        self.latencies: list[float] = []        # sensor-to-command, at the plant (ms)
+        self.late_steps = 0                     # loop passes with > 1 tick due
+        self.steps = 0
+        self.verdicts = 0                       # /safety/status arrivals (warm-up)
+
+    def configure_realtime(self) -> None:
+        """Absolute 1 ms deadlines (no drift) in a loop thread, not a timer
+        (ros/realtime.py); the thread starts with /plant/start."""
+        self._rt_loop = DeadlineLoop(self.h_ns, self._realtime_pass)
+
+    def start_realtime_loop(self) -> None:
+        self._rt_thread = threading.Thread(target=self._realtime_loop, daemon=True,
+                                           name='plant_realtime_loop')
+        self._rt_thread.start()
+
+    def stop_realtime_loop(self) -> None:
+        if self._rt_loop is not None:
+            self._rt_loop.stop.set()
+        if self._rt_thread is not None and self._rt_thread is not threading.current_thread():
+            self._rt_thread.join(timeout=1.0)
+
     @property
     def wall_ns0(self) -> int:
         if not hasattr(self, '_wall_ns0'):

@@ -3,9 +3,11 @@
 Every control tick it evaluates every rule on the sensors of the tick and the other
 nodes' outputs of the tick before, and publishes its verdict on /safety/status (the
 plant applies it at once). Its watch in wall time over the other nodes and the sensors
-(lost nodes, hung nodes, silent streams) is ros/supervisor_watch.py. The break is latched on /safety/break (reliable, transient
+(lost nodes, hung nodes, silent streams) is ros/supervisor_watch.py; its answer to
+writers that do not belong (its own findings and the other nodes') is
+ros/supervisor_findings.py. The break is latched on /safety/break (reliable, transient
 local) with its reason on /diagnostics. /safety/reset (std_srvs/Trigger) clears it only
-when no rule fails, and says which one does otherwise.
+when no rule fails and no intruder is present, and says why not otherwise.
 """
 
 from __future__ import annotations
@@ -14,22 +16,19 @@ import time
 
 from std_srvs.srv import Trigger
 
-from coil_deploy.contract import cdr, wire
+from coil_deploy.contract import wire
 from coil_deploy.core.control.constraints import FeasibleRegion
 from coil_deploy.core.loop.steps import (BREAK, DIAGNOSTICS, FBG, FLUORO, FORCE_ESTIMATE, GROWTH,
                                          INJECTION, STATUS, TORQUE, WDOT, SupervisorStep)
 from coil_deploy.core.model.catheter import model_from_values
 from coil_deploy.core.safety.supervisor import supervisor_from_values
-from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, RemoteFindings, reset_refusal
-from coil_deploy.ros.inputs import subscribe
 from coil_deploy.ros.runner import run_node
 from coil_deploy.ros.step_node import StepNode
+from coil_deploy.ros.supervisor_findings import SupervisorFindings
 from coil_deploy.ros.supervisor_watch import WATCHED, SupervisorWatch
 
 
-
-
-class SafetySupervisorNode(SupervisorWatch, StepNode):
+class SafetySupervisorNode(SupervisorFindings, SupervisorWatch, StepNode):
     node_name = 'safety_supervisor'
     inputs = (FBG, FLUORO, GROWTH, TORQUE, WDOT, INJECTION, FORCE_ESTIMATE)
     outputs = (STATUS, BREAK, DIAGNOSTICS)
@@ -46,14 +45,11 @@ class SafetySupervisorNode(SupervisorWatch, StepNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__(**node_kwargs)
         self.init_watch()
-        self.remote = RemoteFindings(self.node_name)    # the other nodes' writer findings
+        self.init_findings()
 
     def configure_endpoints(self) -> None:
         super().configure_endpoints()
-        # the other nodes' writer findings: a node whose participant discovered an
-        # intruder first (measured: the supervisor's saw it > 1 s later, or never, while
-        # the joint controller's dropped its samples and starved the lockstep)
-        subscribe(self, '/diagnostics', self._on_diagnostics)
+        self.configure_findings()
         self.create_service(Trigger, '/safety/reset', self._on_reset)
         self.start_watch()
 
@@ -84,61 +80,7 @@ class SafetySupervisorNode(SupervisorWatch, StepNode):
             self.get_logger().error(f'BREAK at t = {state.time:.3f} s: {state.reason}')
         return super()._encoded(ns, outputs)
 
-    # -- writer identity and the plant's loss -------------------------------------------
-    def on_foreign_writer(self, finding) -> None:
-        """A foreign writer on a safety-relevant input (ros/writers.py): break now, naming
-        the topic and the intruder."""
-        if finding.code != FOREIGN_PUBLISHER:
-            return                          # elsewhere: dropped and reported only
-        self._break_now(finding.text)
-
-    def _on_diagnostics(self, data: bytes) -> None:
-        """Another node's writer finding ('<node>/writers', core/safety/writers.py
-        RemoteFindings): break now with its text, saying who saw it, or name in the
-        break's reason the intruder its GID stood for."""
-        if b'/writers' not in data:
-            return                          # (cheap: most diagnostics are not findings)
-        try:
-            _, statuses = cdr.read_diagnostic_array(data)
-        except (ValueError, IndexError, UnicodeDecodeError, __import__('struct').error):
-            return
-        for _, name, message, _, values in statuses:
-            state = self.core.state
-            action = self.remote.status(name, message, values, state.broken, state.reason)
-            if action is None:
-                continue
-            what, text = action
-            if what == 'break':
-                self._break_now(text)
-            else:
-                state.reason = text
-                self._announce_amended()
-
-    def _announce_amended(self) -> None:
-        reason = self.core.state.reason
-        self.get_logger().error(f'break reason amended: {reason}')
-        ns = self.get_clock().now().nanoseconds
-        self.pub_diag.publish(wire.diagnostics(ns, [wire.status_entry(
-            'safety_supervisor', 2, reason,
-            [('broken', 'true'), ('reason', reason), ('amends', 'true')])]))
-
-    def on_foreign_writer_named(self, finding, named, late_ms: float) -> None:
-        """The intruder of a break reported by GID (its node name came later, under load
-        up to ~100 ms measured here): the reason names its node from now on, and the
-        amended reason goes out on /diagnostics at once ('amends': summary.json takes it)."""
-        state, old = self.core.state, finding.writer.describe()
-        if not state.broken or old not in state.reason:
-            return
-        state.reason = state.reason.replace(
-            old, f'{named.describe()} (named {late_ms:.0f} ms after the break)', 1)
-        self._announce_amended()
-
-    def accept_foreign_samples(self, topic: str) -> bool:
-        """Once broken, the verdict is a break whatever is computed: the samples of a topic
-        with a foreign writer keep the lockstep schedule going (never /safety/*: they set
-        when the run ends)."""
-        return self.core.state.broken and not topic.startswith('/safety/')
-
+    # -- the plant's loss and the reset -------------------------------------------------
     def on_plant_lost(self, ago: float) -> None:
         """The plant's process is gone (its bond socket closed, ros/bond.py): a death, not
         a stall (a live plant that does not advance keeps its bond)."""
@@ -152,8 +94,7 @@ class SafetySupervisorNode(SupervisorWatch, StepNode):
     def _on_reset(self, request, response):
         """/safety/reset: refused while a foreign writer is present (here or seen by
         another node); otherwise the break clears only when no rule fails."""
-        refusal = reset_refusal(self.writer_guard.foreign_present(safety_only=False),
-                                self.remote.seen_by(), self.core.state.reason)
+        refusal = self.reset_refused()
         if refusal is not None:
             response.success, response.message = False, refusal
             return response

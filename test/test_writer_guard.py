@@ -27,8 +27,12 @@ class FakeNode:
         return SimpleNamespace(info=log, error=log, warning=log)
 
     def get_publishers_info_by_topic(self, topic):
+        self.list_reads = getattr(self, 'list_reads', 0) + 1
         return [SimpleNamespace(node_name=n, node_namespace=ns, endpoint_gid=list(g))
                 for n, ns, g in self.graph.get(topic, [])]
+
+    def count_publishers(self, topic):
+        return len(self.graph.get(topic, []))
 
 
 def active_guard():
@@ -80,3 +84,45 @@ def test_a_new_match_is_reported_with_when_it_happened():
     _, statuses = cdr.read_diagnostic_array(sent[-1])
     values = dict(statuses[0][4])
     assert float(values[f'writers_matched_at{FBG}']) == round(at, 6)
+
+
+def test_the_poll_reads_a_publisher_list_only_where_it_can_have_changed(monkeypatch):
+    """The 50 ms poll compares the cheap publisher count and reads the list (rclpy builds
+    its QoS objects in Python: a third of a composed graph's executor time) only when the
+    count changed, a writer awaits its name, or FULL_READ_S has passed; a new writer is
+    still found by the first poll after it appeared, before it has sent anything."""
+    import coil_deploy.ros.writers as writers
+    clock = [100.0]
+    monkeypatch.setattr(writers.time, 'monotonic', lambda: clock[0])
+    node, guard = active_guard()
+    node.list_reads = 0
+    for _ in range(5):                              # nothing changed: counts only
+        clock[0] += writers.POLL_S
+        guard.poll()
+    assert node.list_reads == 0
+    other = bytes([9] * 16) + bytes(8)
+    node.graph[FBG] = [('plant_simulator', '/', PLANT_GID), ('fbg_republisher', '/', other)]
+    clock[0] += writers.POLL_S
+    guard.poll()                                    # the count changed: read, found
+    assert node.list_reads == 1
+    assert [f.writer.node for f in guard.findings] == ['fbg_republisher']
+    # a new nameless writer: read on every poll (its count showed it) until it has a name
+    third = bytes([7] * 16) + bytes(8)
+    node.graph[FBG].append((UNKNOWN[0], UNKNOWN[1], third))
+    node.list_reads = 0
+    for _ in range(3):
+        clock[0] += 0.001
+        guard.poll()
+    assert node.list_reads == 3 and FBG in guard.suspect
+    node.graph[FBG][-1] = ('fbg_spoofer', '/', third)
+    guard.poll()
+    assert FBG not in guard.suspect and guard.findings[-1].writer.node == 'fbg_spoofer'
+    # the backstop: a list is read again after FULL_READ_S whatever the count says
+    node.list_reads = 0
+    clock[0] += 0.01
+    guard.poll()
+    assert node.list_reads == 0
+    node.list_reads = 0
+    clock[0] += writers.FULL_READ_S
+    guard.poll()
+    assert node.list_reads == 1

@@ -6,9 +6,14 @@ sample to ``WriterGuard.admit`` first. The rules are core.safety.writers.WriterI
 feeds it what rclpy shows:
 
 * the publishers of each input topic (get_publishers_info_by_topic: node name, namespace,
-  endpoint GID) polled every POLL_S on the steady clock, and at once when a subscription
-  reports a new matched publisher (the ``matched`` event, which DDS raises before the new
-  writer's first sample is delivered: measured here 0.7 ms before it);
+  endpoint GID), read at once when a subscription reports a new matched publisher (the
+  ``matched`` event, which DDS raises before the new writer's first sample is delivered:
+  measured here 0.7 ms before it), and polled every POLL_S on the steady clock. The poll
+  reads the full list only where it can have changed: the topic's publisher count changed
+  (count_publishers, 6 us here against 64 us for the list, whose QoS objects rclpy builds
+  in Python), a writer of it awaits its name, the node is not active yet, an expected
+  writer is still missing, or FULL_READ_S has passed. Reading every list every 50 ms took
+  34 % of a composed lockstep container's executor thread (py-spy, 2026-12-23);
 * activation on the first /safety/status a node receives: the plant has been started,
   so every expected writer is there; they are pinned then.
 
@@ -43,6 +48,7 @@ from coil_deploy.contract.topics import SAFETY_RELEVANT
 from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity, gid_key
 
 POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
+FULL_READ_S = 0.5                 # every input's publisher list read at least this often
 UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless (once active)
 # Activation waits (samples judged as before it meanwhile) while a writer is nameless in
 # this node's graph: measured here, a legitimate writer's name stayed unknown to one node
@@ -75,6 +81,7 @@ class WriterGuard:
         # discovery before it is not the graph's)
         self.matched_wall: dict[str, float] = {}
         self._judge_nameless = False
+        self._read: dict[str, tuple[int, float]] = {}   # topic -> (count, when) last read
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         # created in the node's __init__ (the first subscribe): the events executor takes
         # no timers created later
@@ -102,6 +109,7 @@ class WriterGuard:
     def refresh(self, topic: str, now: float | None = None) -> None:
         """Read the publishers of ``topic`` from the graph into WriterIdentity."""
         now = time.monotonic() if now is None else now
+        self._read[topic] = (self.node.count_publishers(topic), now)
         endpoints, nameless = [], False
         inp = self.ids.inputs[topic]
         for info in self.node.get_publishers_info_by_topic(topic):
@@ -170,8 +178,10 @@ class WriterGuard:
         if self.activation_asked is not None and not self.ids.active:
             self.activate()
             return
+        now = time.monotonic()
         for topic in self.expected:
-            self.refresh(topic)
+            if self._may_have_changed(topic, now):
+                self.refresh(topic, now)
         if not self.ids.active:
             return
         # reported when a count changed: also when a foreign writer left (the supervisor's
@@ -182,6 +192,14 @@ class WriterGuard:
         if state != self._reported:
             self._reported = state
             self.report(None)
+
+    def _may_have_changed(self, topic: str, now: float) -> bool:
+        """Whether the poll must read ``topic``'s publisher list again (module docstring)."""
+        count, when = self._read.get(topic, (-1, -FULL_READ_S))
+        inp = self.ids.inputs[topic]
+        return (not self.ids.active or topic in self.suspect or bool(inp.missing)
+                or any(t == topic for t, _ in self.unnamed)
+                or now - when >= FULL_READ_S or self.node.count_publishers(topic) != count)
 
     def matched(self, topic: str, event) -> None:
         """A publisher matched (or left) one of our subscriptions: look now."""

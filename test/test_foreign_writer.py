@@ -63,6 +63,11 @@ def _since(intruder, matched: float | None, t_break: float) -> float:
     return start if matched is None else max(start, matched)
 
 
+def _ms_before(t_break: float, t: float | None) -> float | None:
+    """How long before the break ``t`` was, in ms (None for None)."""
+    return None if t is None else 1e3 * (t_break - t)
+
+
 def _assert_foreign_break(g: Graph, code: int, topic: str, intruder: str) -> str:
     assert code == 3, g.err
     reason = g.summary['break']['reason']
@@ -105,15 +110,13 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     # the graph had matched it yet (Fast DDS repairs a lost discovery message only at a later
     # heartbeat); a reader that has not matched a writer takes nothing from it. Should no
     # node have reported a match, it counts from the first copy the probe heard.
-    start = (max(matched, rep.first_sent or matched) if matched is not None
+    start = (_since(rep, matched, t_break) if matched is not None
              else arrived if arrived is not None else _start(rep, t_break))
     latency_ms = 1e3 * (t_break - start) if rep.first_sent is not None else 0.0
     assert_latency(f'2 mrad FBG republisher ({mode})', latency_ms, nonnegative=False,
                    sent=rep.sent, sent_matched=rep.sent_matched,
-                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
-                       t_break - matched),
-                   first_arrival_to_break_ms=None if arrived is None else 1e3 * (t_break
-                                                                                - arrived),
+                   first_graph_match_to_break_ms=_ms_before(t_break, matched),
+                   first_arrival_to_break_ms=_ms_before(t_break, arrived),
                    first_sent_to_break_ms=1e3 * (t_break - (rep.first_sent or t_break)),
                    from_elsewhere_in_bag=g.summary[
                        'messages_from_elsewhere'].get(FBG, 0),
@@ -148,8 +151,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     _assert_foreign_break(g, code, topic, 'base_impostor')
     latency_ms = 1e3 * (t_break - _since(inj, matched, t_break))
     assert_latency(f'foreign TwistStamped on {topic} ({mode})', latency_ms, nonnegative=False,
-                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
-                       t_break - matched),
+                   first_graph_match_to_break_ms=_ms_before(t_break, matched),
                    created_to_break_ms=1e3 * (t_break - inj.created))
     if refused is not None:             # (the run may have ended before the call)
         assert not refused.success and 'foreign_publisher' in refused.message, \
@@ -178,8 +180,7 @@ def test_foreign_break_false_is_ignored_and_breaks(tmp_path):
     _assert_foreign_break(g, code, topic, 'break_clearer')
     latency_ms = 1e3 * (t_break - _since(inj, matched, t_break))
     assert_latency('foreign Bool false on /safety/break', latency_ms, nonnegative=False,
-                   first_graph_match_to_break_ms=None if matched is None else 1e3 * (
-                       t_break - matched),
+                   first_graph_match_to_break_ms=_ms_before(t_break, matched),
                    created_to_break_ms=1e3 * (t_break - inj.created))
     # the plant did not take the intruder's word: the procedure ended in the break (when
     # the plant's own participant discovered the intruder first, it stopped on its own;

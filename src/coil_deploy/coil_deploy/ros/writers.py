@@ -109,10 +109,11 @@ class WriterGuard:
     def refresh(self, topic: str, now: float | None = None) -> None:
         """Read the publishers of ``topic`` from the graph into WriterIdentity."""
         now = time.monotonic() if now is None else now
-        self._read[topic] = (self.node.count_publishers(topic), now)
         endpoints, nameless = [], False
         inp = self.ids.inputs[topic]
-        for info in self.node.get_publishers_info_by_topic(topic):
+        infos = self.node.get_publishers_info_by_topic(topic)
+        self._read[topic] = (len(infos), now)       # the poll compares the count with it
+        for info in infos:
             gid = bytes(info.endpoint_gid)
             who = (info.node_name, info.node_namespace)
             key = gid_key(gid)

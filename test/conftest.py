@@ -8,13 +8,17 @@ The profiles make a participant announce itself 30 times at 100 ms when it start
 started after its announcements only at its next periodic one, 3 s later: the graph's
 /clock never reached it and a 3 s run ended unseen (fresh-clone CI, 2026-12-20, 2 of 10
 composed runs). Fast DDS reads the file at a process's first participant: set here,
-before any test makes one."""
+before any test makes one.
+
+The suite's two lanes (`make test`: pytest-xdist -n 2) are test/lanes.py's hooks."""
 
 from __future__ import annotations
 
 import pytest
 
 from coil_deploy.ros.qos import use_dds_profiles
+from lanes import (pytest_collection_modifyitems, pytest_configure,  # noqa: F401 (hooks)
+                   pytest_runtest_protocol)
 from shm_hygiene import clean_stale_segments
 
 use_dds_profiles()

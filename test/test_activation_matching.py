@@ -22,6 +22,8 @@ from coil_deploy.ros.inputs import subscribe, unmatched_readers
 from coil_deploy.ros.managed import ManagedNode
 from coil_deploy.ros.qos import topic_qos
 
+pytestmark = pytest.mark.graph      # the serial lane (test/lanes.py)
+
 FBG = '/fbg/joint_states'
 
 

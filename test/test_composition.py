@@ -19,7 +19,7 @@ from coil_deploy.contract.topics import TOPICS
 from graph_helpers import CONFIG, ROOT, bringup, duration_file, unclean_exits
 
 R3A = CONFIG / 'r3a_force_regulation.yaml'
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.graph, pytest.mark.timeout(600)]
 
 
 def test_composed_launches_cover_every_node_once():

@@ -37,7 +37,7 @@ from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, on_loaded_machine, override
 from shm_hygiene import clean_stale_segments
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
 H = 0.002                                   # control period of the scenarios here (500 Hz)
 FBG, FLUORO = '/fbg/joint_states', '/fluoro/base_displacement'
 COMMAND_SERIES = ('tendon_torque_cmd', 'base_velocity_cmd', 'injection_rate_cmd',

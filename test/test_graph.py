@@ -18,7 +18,7 @@ from graph_helpers import CONFIG, bringup, duration_file, unclean_exits
 
 R3A = CONFIG / 'r3a_force_regulation.yaml'
 R4A = CONFIG / 'r4a_deployment.yaml'
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.graph, pytest.mark.timeout(600)]
 
 
 @pytest.fixture(scope='module')

@@ -22,6 +22,8 @@ from coil_deploy.contract.topics import LATCHED, TOPICS
 from conftest_report_helpers import synthetic_signals, write_bag
 from test_parameters_table import ros_context  # noqa: F401  (fixture)
 
+pytestmark = pytest.mark.graph      # the serial lane (test/lanes.py)
+
 
 @pytest.mark.parametrize('realtime', [False, True])
 def test_recorder_qos_by_time_mode(tmp_path, ros_context, realtime):  # noqa: F811

@@ -45,7 +45,7 @@ EXECUTABLES = NODE_NAMES + ('recorder', 'start_plant')
 R3A = 'r3a_force_regulation.yaml'
 SMOKE_S = 0.3                       # simulated seconds of the runs below
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
 
 
 # -- helpers -------------------------------------------------------------------------------

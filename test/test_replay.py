@@ -34,7 +34,7 @@ from coil_deploy.contract.graph import WIRING, ros_arguments
 from coil_deploy.core.loop.schedule import Schedule
 from golden import GOLDENS, ROOT, bag_of
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
 
 
 class Recording:

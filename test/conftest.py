@@ -18,7 +18,7 @@ import pytest
 
 from coil_deploy.ros.qos import use_dds_profiles
 from lanes import (pytest_collection_modifyitems, pytest_configure,  # noqa: F401 (hooks)
-                   pytest_runtest_protocol)
+                   pytest_runtest_protocol, pytest_sessionfinish)
 from shm_hygiene import clean_stale_segments
 
 use_dds_profiles()

@@ -22,7 +22,7 @@ from coil_deploy.ros.inputs import subscribe, unmatched_readers
 from coil_deploy.ros.managed import ManagedNode
 from coil_deploy.ros.qos import topic_qos
 
-pytestmark = pytest.mark.graph      # the serial lane (test/lanes.py)
+pytestmark = pytest.mark.graph(alone=True)      # timing: after the other lane (test/lanes.py)
 
 FBG = '/fbg/joint_states'
 

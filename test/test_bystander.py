@@ -20,7 +20,7 @@ from graph_helpers import CONFIG, ROOT, bringup, duration_file
 
 R3A = CONFIG / 'r3a_force_regulation.yaml'
 R4A = CONFIG / 'r4a_deployment.yaml'
-pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 SENSOR, COMMAND = '/fbg/joint_states', '/catheter/tendon_torque_cmd'
 MARKERS, DIAGNOSTICS = '/visualization/markers', '/diagnostics'
 # a mix of QoS modes, as different tools would subscribe. best_available is not asserted

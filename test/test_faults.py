@@ -37,7 +37,7 @@ from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
 from graph_helpers import BRINGUP, CONFIG, ROOT, on_loaded_machine, override
 from shm_hygiene import clean_stale_segments
 
-pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 H = 0.002                                   # control period of the scenarios here (500 Hz)
 FBG, FLUORO = '/fbg/joint_states', '/fluoro/base_displacement'
 COMMAND_SERIES = ('tendon_torque_cmd', 'base_velocity_cmd', 'injection_rate_cmd',
@@ -566,6 +566,7 @@ DROPOUT = """
 """
 
 
+@pytest.mark.graph       # lockstep result, no timing claim: beside the other lane
 def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
     """Lockstep: the dropout is part of the sample schedule; the supervisor sees it only
     from the stamps (sim time) and breaks exactly where the in-process simulation does."""
@@ -590,6 +591,7 @@ def test_dropout_in_lockstep_breaks_at_the_same_time_as_in_process(tmp_path):
     assert not ((st >= 1.0 - 1e-9) & (st < 1.2 - 1e-9)).any()
 
 
+@pytest.mark.graph       # lockstep result, no timing claim: beside the other lane
 def test_reset_is_refused_while_the_stream_is_silent_and_accepted_after(tmp_path):
     """Lockstep, a 3 s FBG dropout from 3.5 s (R3-A settled): the break comes at 3.6 s;
     /safety/reset called while the sim clock is inside the dropout is refused with the
@@ -686,6 +688,7 @@ def test_dropout_in_realtime_breaks_on_wall_time(tmp_path):
 
 # --- SIGINT / SIGTERM to bringup ---------------------------------------------------------------
 
+@pytest.mark.graph       # lockstep result, no timing claim: beside the other lane
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signal_mid_run_loses_nothing(tmp_path, sig):
     g = Graph(tmp_path, deploying(tmp_path, patient=True))
@@ -714,6 +717,7 @@ def test_signal_mid_run_loses_nothing(tmp_path, sig):
 
 # --- a scenario designed to break ---------------------------------------------------------------
 
+@pytest.mark.graph       # lockstep result, no timing claim: beside the other lane
 def test_half_beta_breaks_through_the_graph_where_the_thesis_expects(tmp_path):
     """R4-A with beta*/2 (scenarios.md): the base is too slow, the target leaves C_join
     at 9.968 s; the graph breaks there for that reason, exactly as in-process."""

@@ -24,7 +24,7 @@ from graph_helpers import override
 from trust_helpers import (FBG, MODES, REALTIME_ARGS, Bystander, Injector, Republisher,
                            wait_started)
 
-pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
 # under test is the intruder); node_silence stays below heartbeat_timeout (table rule)
 PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n')

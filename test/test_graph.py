@@ -114,6 +114,7 @@ def test_invalid_scenario_refused_before_start(tmp_path, text, fragment):
     assert fragment in proc.stderr and 'Traceback' not in proc.stderr
 
 
+@pytest.mark.graph(alone=True)       # realtime latency: after the other lane
 def test_realtime_mode_runs_and_measures_latency(tmp_path):
     """Wall-clock mode: commands held between arrivals; the plant measures latency.
 

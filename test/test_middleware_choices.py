@@ -22,7 +22,7 @@ from coil_deploy.contract.topics import LATCHED, TOPICS
 from conftest_report_helpers import synthetic_signals, write_bag
 from test_parameters_table import ros_context  # noqa: F401  (fixture)
 
-pytestmark = pytest.mark.graph      # the serial lane (test/lanes.py)
+pytestmark = pytest.mark.graph(alone=True)      # timing: after the other lane (test/lanes.py)
 
 
 @pytest.mark.parametrize('realtime', [False, True])

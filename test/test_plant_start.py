@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 from coil_deploy.app.orchestration import claim_domain_id
 from coil_deploy.ros.monitor import Monitor
 
-pytestmark = pytest.mark.graph      # the serial lane (test/lanes.py)
+pytestmark = pytest.mark.graph(alone=True)      # timing: after the other lane (test/lanes.py)
 
 
 @pytest.fixture

@@ -26,7 +26,7 @@ from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: 
 from graph_helpers import ROOT, override
 from trust_helpers import COMMANDS, MODES, REALTIME_ARGS, Watcher, wait_started
 
-pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 # the fault under test is a process loss: a node stalled by this loaded machine must not
 # be taken for a lost one first (node_silence stays below heartbeat_timeout: table rule)
 PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n')

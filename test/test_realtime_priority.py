@@ -21,7 +21,7 @@ from coil_deploy.ros.realtime import DeadlineLoop
 from graph_helpers import BRINGUP, CONFIG, ROOT, duration_file
 
 P = 1_000_000                         # 1 ms in ns
-pytestmark = [pytest.mark.graph, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(600)]
 
 
 class FakeClock:

@@ -90,6 +90,28 @@ def test_consecutive_domain_claims_never_reuse_the_last_id():
     assert mine == 42
 
 
+def test_no_id_is_claimed_twice_in_a_row_when_the_ids_after_it_are_held():
+    """The fresh-clone CI of 2026-12-23 got [70, 77, 100, 100, 100]: the worker process
+    held 80..99 (test_package's processes), and a fixed step from the process id landed
+    in that range at each claim, so the search ran to 100 each time."""
+    from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
+    first = claim_domain_id()
+    release_domain_id(first)
+    held = [(first + 6 + i) % 101 + 1 for i in range(30)]      # the 30 ids after it
+    held = [claim_domain_id(d) for d in held]
+    try:
+        seen = [first]
+        for _ in range(6):
+            domain = claim_domain_id()
+            assert domain not in held
+            seen.append(domain)
+            release_domain_id(domain)
+        assert all(a != b for a, b in zip(seen, seen[1:])), seen
+    finally:
+        for d in held:
+            release_domain_id(d)
+
+
 class _SlowRecorder:
     """A recorder whose reader hands over queued samples with pauses (a loaded machine)."""
 

@@ -32,7 +32,7 @@ RECORDER_LULL_S = 1.0
 _domain_locks: dict[int, object] = {}
 
 
-_claims = [0]                  # offset of this process's next automatic pick
+_claims = {'next': None, 'last': None}   # where this process's next pick starts; its last
 
 
 def claim_domain_id(preferred: int | None = None) -> int:
@@ -42,11 +42,15 @@ def claim_domain_id(preferred: int | None = None) -> int:
     this process claimed last: a test process runs graph after graph, and a straggler
     of the previous graph (a node still shutting down after a kill test) was discovered
     by the next one on the same id, pinned as the plant's writer, and the real plant's
-    writer broke the run as a foreign_publisher (make faults, 2026-12-18)."""
+    writer broke the run as a foreign_publisher (make faults, 2026-12-18). The next pick
+    starts 7 ids after the last claimed one (7: coprime to 101) and skips that one: a
+    fixed step from the process id gave the same id three times in a row when the ids
+    after it were held (fresh-clone CI, 2026-12-23: [70, 77, 100, 100, 100] with 80..99
+    held by test_package's processes of the same worker)."""
     import fcntl
-    start = os.getpid() + _claims[0]
+    start = os.getpid() if _claims['next'] is None else _claims['next']
     candidates = [preferred] if preferred is not None else \
-        [(start + i) % 101 + 1 for i in range(101)]
+        [(start + i) % 101 + 1 for i in range(101) if (start + i) % 101 + 1 != _claims['last']]
     for domain in candidates:
         f = open(f'/tmp/coil_deploy_domain_{domain}.lock', 'w')
         try:
@@ -58,7 +62,7 @@ def claim_domain_id(preferred: int | None = None) -> int:
             continue
         _domain_locks[domain] = f          # held until this process exits
         if preferred is None:
-            _claims[0] += 7                  # the next claim starts elsewhere (7: coprime to 101)
+            _claims['next'], _claims['last'] = domain + 6, domain
         return domain
     raise RuntimeError('no free ROS_DOMAIN_ID in 1..101')
 

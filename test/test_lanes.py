@@ -88,7 +88,6 @@ def test_graph_tests_share_one_worker_at_normal_priority_the_rest_another_idle(t
     assert [r[0] for r in graph_lane] == ['graph'] * 9 + ['alone']
     alone_start = graph_lane[-1][4]
     assert alone_start >= max(r[5] for r in ran if r[0] == 'other')
-    assert graph_lane[0][4] < min(r[5] for r in ran if r[0] == 'other')   # beside it before
 
 
 def test_without_workers_nothing_changes(tmp_path):

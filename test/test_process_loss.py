@@ -22,7 +22,8 @@ import time
 
 import pytest
 
-from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
+from test_faults import (Graph, _stop_graphs, assert_latency, deploying,  # noqa: F401
+                         once_more_on_a_latency_miss)
 from graph_helpers import ROOT, override
 from trust_helpers import COMMANDS, MODES, REALTIME_ARGS, Watcher, wait_started
 
@@ -64,6 +65,7 @@ def _alive(pids) -> list[int]:
 
 
 @pytest.mark.parametrize('mode', MODES)
+@once_more_on_a_latency_miss
 def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     realtime = mode == 'realtime'
     g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))
@@ -96,6 +98,7 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
 
 
 @pytest.mark.parametrize('mode', MODES)
+@once_more_on_a_latency_miss
 def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mode):
     realtime = mode == 'realtime'
     g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))

@@ -30,8 +30,9 @@ demo: venv
 simulate: venv
 	$(PY) -m coil_deploy.simulate --scenario $(SCENARIO) --out $(RUN_DIR)
 
-# Two lanes (test/conftest.py): the graph tests one after the other at normal priority,
-# every other test beside them at nice 19. TEST_WORKERS=0 runs all in one process.
+# Two lanes (test/lanes.py): the graph tests one after the other at normal priority, their
+# timing tests last; every other test beside them under SCHED_IDLE. TEST_WORKERS=0 runs
+# all in one process.
 TEST_WORKERS ?= 2
 test: venv
 	$(PY) -m pytest test -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadgroup

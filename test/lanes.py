@@ -47,6 +47,10 @@ OTHER_LANE_WAIT_S = 200.0
 OTHER_LANE_WITH_DDS = frozenset({'test_parameters_table.py'})
 
 
+_HAS_OTHER = pytest.StashKey[bool]()          # the session has other-lane tests
+_state = {'ran_other': False, 'waited': False}   # this worker's
+
+
 def pytest_configure(config):
     config.addinivalue_line(
         'markers', 'graph(alone=False): starts the node graph or a DDS process; runs in '
@@ -82,10 +86,6 @@ def pytest_collection_modifyitems(config, items):
         # collects and sorts the same way, as xdist requires.
         items.sort(key=_alone)
         config.stash[_HAS_OTHER] = any(_lane(i) == OTHER_LANE for i in items)
-
-
-_HAS_OTHER = pytest.StashKey[bool]()
-_state = {'ran_other': False, 'waited': False}
 
 
 def _set_lane_scheduling(lane: str) -> None:

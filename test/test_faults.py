@@ -16,6 +16,7 @@ With COIL_DEPLOY_FAULT_LOG=FILE every test appends its measured detection latenc
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -23,7 +24,6 @@ import re
 import signal
 import subprocess
 import sys
-import functools
 import threading
 import time
 import warnings
@@ -104,8 +104,8 @@ def once_more_on_a_latency_miss(test):
     Why: after a kill -9 the graph can stall for 1-3 s before the loss is seen (README,
     known limitations). Fresh-clone CI of 6683a7c: kill -9 bringup.py, its bond seen
     closed 1000 ms after the kill. Suite runs of 2026-12-23: kill -9 base_controller,
-    1004 ms; kill -9 safety_supervisor, 1006 ms. Standalone: 1 of 28 supervisor kills,
-    3003 ms. The miss is reported as a warning in the suite's summary. The README counts
+    1004 ms; kill -9 safety_supervisor, 1006 ms. Standalone: 3 of 62 supervisor kills,
+    3003-3007 ms. The miss is reported as a warning in the suite's summary. The README counts
     the stall as a limitation; it is not hidden."""
     @functools.wraps(test)
     def run(**kwargs):

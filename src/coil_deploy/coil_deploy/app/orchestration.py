@@ -49,8 +49,9 @@ def claim_domain_id(preferred: int | None = None) -> int:
     held by test_package's processes of the same worker)."""
     import fcntl
     start = os.getpid() if _claims['next'] is None else _claims['next']
+    ring = ((start + i) % 101 + 1 for i in range(101))
     candidates = [preferred] if preferred is not None else \
-        [(start + i) % 101 + 1 for i in range(101) if (start + i) % 101 + 1 != _claims['last']]
+        [d for d in ring if d != _claims['last']]
     for domain in candidates:
         f = open(f'/tmp/coil_deploy_domain_{domain}.lock', 'w')
         try:

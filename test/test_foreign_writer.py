@@ -21,8 +21,8 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import override
-from trust_helpers import (FBG, MODES, REALTIME_ARGS, Bystander, Injector, Republisher,
-                           wait_started)
+from trust_helpers import (FBG, MODES, REALTIME_ARGS, REALTIME_VM, Bystander, Injector,
+                           Republisher, wait_started)
 
 pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
@@ -30,9 +30,11 @@ pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n')
 
 
-def files(tmp_path, duration: float):
-    return deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
+def files(tmp_path, duration: float, realtime: bool = False):
+    """The scenario files; realtime adds REALTIME_VM (trust_helpers)."""
+    return (deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
                                                               PATIENT)]
+            + ([override(tmp_path, 'realtime_vm.yaml', REALTIME_VM)] if realtime else []))
 
 
 def _readers(g: Graph, topic: str) -> int:
@@ -83,7 +85,7 @@ def test_2mrad_republisher_breaks_within_100ms(tmp_path, mode):
     realtime = mode == 'realtime'
     # realtime runs 3 s of wall time in 3 s: the intruder, made after 1 s, is discovered
     # by then or not (one run here ended first); 8 s leave room, as lockstep's 10 s wall do
-    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0),
+    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0, realtime),
               *(REALTIME_ARGS if realtime else []))
     wait_started(g, realtime)
     rep = Republisher(g.domain)
@@ -133,7 +135,7 @@ def test_foreign_base_velocity_breaks_and_reset_is_refused(tmp_path, mode):
     # the run goes on 3 s after the break, so that /safety/reset can be called meanwhile
     longer = override(tmp_path, 'post_break.yaml',
                       '/**:\n  ros__parameters:\n    sim:\n      post_break_duration: 3.0\n')
-    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0) + [longer],
+    g = Graph(tmp_path, files(tmp_path, 8.0 if realtime else 3.0, realtime) + [longer],
               *(REALTIME_ARGS if realtime else []))     # (realtime: as the republisher's)
     wait_started(g, realtime)
     inj = Injector(g.domain, 'base_impostor', topic)

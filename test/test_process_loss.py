@@ -25,7 +25,8 @@ import pytest
 from test_faults import (Graph, _stop_graphs, assert_latency, deploying,  # noqa: F401
                          once_more_on_a_latency_miss)
 from graph_helpers import ROOT, override
-from trust_helpers import COMMANDS, MODES, REALTIME_ARGS, Watcher, wait_started
+from trust_helpers import (COMMANDS, LOSS_MODES, REALTIME_ARGS, REALTIME_VM, Watcher,
+                           wait_started)
 
 pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 # the fault under test is a process loss: a node stalled by this loaded machine must not
@@ -34,9 +35,11 @@ PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n
 SETTLE_S = 0.5          # after a kill: what was in flight has arrived
 
 
-def files(tmp_path, duration: float = 30.0):
-    return deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
+def files(tmp_path, duration: float = 30.0, realtime: bool = False):
+    """The scenario files; realtime adds REALTIME_VM (trust_helpers)."""
+    return (deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
                                                               PATIENT)]
+            + ([override(tmp_path, 'realtime_vm.yaml', REALTIME_VM)] if realtime else []))
 
 
 def _wait_commanding(g: Graph, w: Watcher, realtime: bool, t: float = 1.0) -> None:
@@ -64,11 +67,11 @@ def _alive(pids) -> list[int]:
     return alive
 
 
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode', LOSS_MODES)
 @once_more_on_a_latency_miss
 def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     realtime = mode == 'realtime'
-    g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))
+    g = Graph(tmp_path, files(tmp_path, realtime=realtime), *(REALTIME_ARGS if realtime else []))
     w = Watcher(g.domain)
     try:
         _wait_commanding(g, w, realtime)
@@ -97,11 +100,11 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
                    last_arrival_ms=None if arrived is None else 1e3 * (arrived - t_kill))
 
 
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode', LOSS_MODES)
 @once_more_on_a_latency_miss
 def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mode):
     realtime = mode == 'realtime'
-    g = Graph(tmp_path, files(tmp_path), *(REALTIME_ARGS if realtime else []))
+    g = Graph(tmp_path, files(tmp_path, realtime=realtime), *(REALTIME_ARGS if realtime else []))
     w = Watcher(g.domain)
     try:
         _wait_commanding(g, w, realtime, t=1.5)

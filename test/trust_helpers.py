@@ -13,13 +13,28 @@ FBG = '/fbg/joint_states'
 COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
             '/coil/injection_rate_cmd')
 
-# Lockstep always; realtime (on SCHED_FIFO 50, as the README asks for realtime here) with
-# COIL_DEPLOY_REALTIME_TESTS=1: passed 10 of 10 standalone here on 2026-12-20, but 0 of 4
-# in that day's fresh-clone CI run (each run broke on its own first, sensor_stale on FBG
-# gaps of 0.11-0.12 s: README, "Realtime on this VM"), and at normal priority the plant
-# stalled or broke on its own in every realtime run of these tests (2026-12-17)
-MODES = ['lockstep'] + (['realtime'] if os.environ.get('COIL_DEPLOY_REALTIME_TESTS') else [])
+# The foreign-writer tests run in lockstep and in realtime (on SCHED_FIFO 50, as the README
+# asks for realtime here; with REALTIME_VM below). Until 2026-12-24 their realtime runs were
+# opt-in: standalone they passed 10 of 10 on 2026-12-20, but 0 of 4 in that day's fresh-clone
+# CI run, each breaking on its own first (sensor_stale on FBG gaps of 0.11-0.12 s: README,
+# "Realtime on this VM"). With REALTIME_VM: 6 of 6 runs of each (2026-12-24). At normal
+# priority the plant stalled or broke on its own in every realtime run (2026-12-17).
+MODES = ['lockstep', 'realtime']
+# The process-loss tests' realtime runs stay opt-in (COIL_DEPLOY_REALTIME_TESTS=1): they
+# passed 5 of 5 each with REALTIME_VM, but cost ~25 s more of the suite's timed lane
+LOSS_MODES = ['lockstep'] + (['realtime'] if os.environ.get('COIL_DEPLOY_REALTIME_TESTS')
+                             else [])
 REALTIME_ARGS = ('--realtime', '--rt-priority', '50')
+# What these tests check in realtime is writer identity and process loss, not sensor timing:
+# on this VM a realtime graph's FBG deliveries stall for 0.1-0.36 s now and then (README,
+# "Realtime on this VM"), and the default staleness limit (0.1 s) then broke the graph on its
+# own, sensor_stale, before the fault under test (most realtime runs of these tests,
+# 2026-12-20 and 2026-12-23). Their realtime runs allow such gaps; the staleness rule is
+# tested on its own (test_faults.py, the realtime dropout). Still below heartbeat_timeout
+# (1 s), whose rule it is not.
+REALTIME_SENSOR_TIMEOUT_S = 0.8
+REALTIME_VM = ('/**:\n  ros__parameters:\n    supervisor:\n'
+               f'      sensor_timeout: {REALTIME_SENSOR_TIMEOUT_S}\n')
 
 
 class OutsideNode:

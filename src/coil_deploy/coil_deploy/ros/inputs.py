@@ -35,7 +35,14 @@ class TickInputs:
         if self.latest_tick is None or tick > self.latest_tick:
             self.latest_tick = tick
         while len(self.by_tick) > self.keep:         # oldest first (insertion order)
-            del self.by_tick[next(iter(self.by_tick))]
+            old = next(iter(self.by_tick))
+            kept = self.by_tick.pop(old)
+            if old == self.latest_tick:
+                # the newest stays: it arrived before more than ``keep`` older samples (a
+                # late burst; realtime, the supervisor taking every writer's samples after a
+                # foreign-writer break). Evicted, latest() raised KeyError and the
+                # supervisor died with exit 1 (2026-12-24, realtime republisher test)
+                self.by_tick[old] = kept
 
     def get(self, tick: int) -> Any:
         return self.by_tick.get(tick)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -14,6 +16,28 @@ CONFIG = ROOT / 'config'
 # CI machine of unknown load can stall a lockstep graph longer than its 1 s default (the
 # file says what was measured). COIL_DEPLOY_TEST_DEFAULT_WATCHDOGS=1 runs with the defaults.
 LOADED_MACHINE = CONFIG / 'overlays' / 'loaded_machine.yaml'
+
+
+# How long a test's own DDS teardown (an outside node's destroy_node, rclpy shutdown) may take
+# before the test process is ended (teardown_deadline)
+TEARDOWN_DEADLINE_S = 60.0
+
+
+@contextmanager
+def teardown_deadline(seconds: float = TEARDOWN_DEADLINE_S):
+    """Bound a DDS teardown in the test process. After a kill -9 of a graph process, rclpy's
+    destroy_publisher can spin for good inside Fast DDS (`SharedMemTransport::find_port`,
+    boost `managed_open_or_create_impl::priv_open`) with the GIL held: seen twice on
+    2026-12-24, in a test's Watcher after kill -9 bringup.py (realtime) and in a probe
+    after a supervisor kill. Then no Python runs, pytest-timeout's SIGALRM handler
+    included, and the suite would never end. faulthandler's watchdog is a C thread that
+    needs no GIL: past ``seconds`` it prints every thread's stack and ends the process
+    (exit 1). pytest-xdist reports that as a crashed worker, a failure naming the test."""
+    faulthandler.dump_traceback_later(seconds, exit=True)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 def on_loaded_machine(files) -> list:

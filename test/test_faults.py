@@ -36,7 +36,8 @@ import pytest
 from coil_deploy.contract.graph import NODE_NAMES
 from coil_deploy.bag.reader import read_bag
 from coil_deploy.app.orchestration import claim_domain_id, release_domain_id
-from graph_helpers import BRINGUP, CONFIG, ROOT, on_loaded_machine, override
+from graph_helpers import (BRINGUP, CONFIG, ROOT, on_loaded_machine, override,
+                           teardown_deadline)
 from shm_hygiene import clean_stale_segments
 
 pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
@@ -268,9 +269,10 @@ class Probe:
         import rclpy
         self._stop = True
         self._thread.join(timeout=2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        with teardown_deadline():
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.ctx)
 
 
 class Graph:

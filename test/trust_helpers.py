@@ -9,6 +9,8 @@ import os
 import threading
 import time
 
+from graph_helpers import teardown_deadline
+
 FBG = '/fbg/joint_states'
 COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
             '/coil/injection_rate_cmd')
@@ -74,9 +76,10 @@ class OutsideNode:
         import rclpy
         self._stop = True
         self._thread.join(timeout=2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        with teardown_deadline():
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.ctx)
 
 
 class Republisher(OutsideNode):

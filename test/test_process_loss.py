@@ -124,8 +124,9 @@ def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mod
     assert stopped, 'the plant sent no final report after bringup.py was killed'
     t_final, report = w.plant_final
     latency_ms = 1e3 * (t_final - t_kill)
-    # the kernel's part: the bond socket closes only once the killed process's memory is
-    # unmapped (exit_mm before exit_files); the plant's part comes after
+    # the kernel's part: the bond's death mutex is released at the start of the killed
+    # process's exit (ros/bond.py; its socket closes only once its memory is unmapped);
+    # the plant's part comes after
     closed_ms = 1e3 * (float(report['bond_closed_wall']) - t_kill)
     assert report.get('outcome') == 'break', report
     assert report.get('reason', '').startswith('orchestrator_lost'), report

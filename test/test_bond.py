@@ -1,0 +1,140 @@
+"""ros/bond.py: a process bond sees its server's death at the start of the server's exit
+(the robust death mutex), before the kernel has unmapped the dead process's memory and
+closed its socket; an orderly end (close) is never a loss. Servers run in subprocesses
+(no DDS)."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from coil_deploy.ros.bond import BondWatch, address
+
+_names = itertools.count()
+
+SERVER = """
+import sys, time
+from coil_deploy.ros.bond import BondServer
+server = BondServer('node', domain={domain!r})
+big = bytearray({mb} << 20)
+big[::4096] = b'\\1' * len(big[::4096])          # touched: the kernel must unmap it
+print('ready', server.death is not None, flush=True)
+for line in sys.stdin:                          # 'close': an orderly end; then 'exit'
+    if line.strip() == 'close':
+        server.close()
+        print('closed', flush=True)
+    elif line.strip() == 'exit':
+        break
+"""
+
+
+def _domain() -> str:
+    return f'test{os.getpid()}_{next(_names)}'
+
+
+def _server(domain: str, mb: int = 1) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, '-c', SERVER.format(domain=domain, mb=mb)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().split() == ['ready', 'True']
+    return proc
+
+
+def _watch(domain: str) -> BondWatch:
+    watch = BondWatch('node', domain=domain)
+    deadline = time.monotonic() + 10.0
+    while not (watch.poll() and watch.armed):
+        assert time.monotonic() < deadline, 'bond not connected and armed within 10 s'
+        time.sleep(0.005)
+    return watch
+
+
+def _until(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.001)
+    return True
+
+
+def test_kill_9_is_seen_from_the_death_mutex_before_the_socket_closes():
+    domain = _domain()
+    proc = _server(domain, mb=300)
+    watch = _watch(domain)
+    t_kill = time.monotonic()
+    os.kill(proc.pid, signal.SIGKILL)
+    assert _until(lambda: watch.socket_closed_at is not None)
+    proc.wait()
+    assert watch.lost and watch.lost_by == 'owner died', (watch.lost_by, watch.lost_at)
+    # measured here (idle): the mutex 0.1 ms after the kill, the socket 24 ms (300 MB)
+    assert t_kill <= watch.lost_at <= watch.socket_closed_at
+
+
+def test_every_client_learns_of_the_death():
+    domain = _domain()
+    proc = _server(domain, mb=300)      # its socket closes ~24 ms after the kill: the
+    watches = [_watch(domain) for _ in range(3)]    # mutex's chain of waiters is first
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert _until(lambda: all(w.lost for w in watches))
+    # the first waiter gets EOWNERDEAD, the others ENOTRECOVERABLE: all by the mutex
+    assert {w.lost_by for w in watches} == {'owner died'}
+
+
+@pytest.mark.parametrize('then', ['kill', 'exit'])
+def test_an_orderly_end_is_not_a_loss(then):
+    domain = _domain()
+    proc = _server(domain)
+    watch = _watch(domain)
+    proc.stdin.write('close\n')
+    proc.stdin.flush()
+    assert proc.stdout.readline().strip() == 'closed'
+    assert _until(lambda: watch.ended)
+    if then == 'kill':
+        os.kill(proc.pid, signal.SIGKILL)
+    else:
+        proc.stdin.write('exit\n')
+        proc.stdin.flush()
+    proc.wait()
+    time.sleep(0.2)
+    assert watch.ended and not watch.lost, (watch.lost_by, watch.lost_at)
+
+
+def test_a_server_without_the_death_mutex_is_still_watched_by_its_socket():
+    # a plain socket server (no HELLO, no mutex: what the bond falls back to without glibc)
+    domain = _domain()
+    code = ('import socket, time; s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM); '
+            f's.bind({address("node", domain)!r}); s.listen(4); print("ready", flush=True); '
+            'c, _ = s.accept(); time.sleep(60)')
+    proc = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == 'ready'
+    watch = BondWatch('node', domain=domain)
+    assert _until(watch.poll)
+    time.sleep(0.2)
+    assert not watch.armed
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert _until(lambda: watch.lost)
+    assert watch.lost_by == 'socket closed'
+
+
+def test_the_death_mutex_fd_is_not_inherited_by_children():
+    domain = _domain()
+    proc = _server(domain)
+    try:
+        _watch(domain)
+        mine = {os.readlink(f'/proc/self/fd/{fd}') for fd in os.listdir('/proc/self/fd')
+                if os.path.exists(f'/proc/self/fd/{fd}')}
+        assert any('memfd:coil_deploy.bond' in m for m in mine), mine
+        child = subprocess.run(['ls', '-l', '/proc/self/fd/'], capture_output=True, text=True,
+                               close_fds=False)
+        assert 'memfd:coil_deploy.bond' not in child.stdout, child.stdout
+    finally:
+        proc.kill()
+        proc.wait()

@@ -138,3 +138,18 @@ def test_the_death_mutex_fd_is_not_inherited_by_children():
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_a_killed_process_counts_as_exiting_until_it_is_reaped():
+    # app/orchestration.py waits for such processes before it counts the lost nodes: the
+    # death mutex lets a run end before the dead process can be reaped
+    from coil_deploy.app.orchestration import _exiting
+    proc = subprocess.Popen([sys.executable, '-c', 'import time; big = bytearray(200 << 20); '
+                             'big[::4096] = b"\\1" * len(big[::4096]); print(1, flush=True); '
+                             'time.sleep(60)'], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == '1'
+    assert not _exiting(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)
+    assert _until(lambda: _exiting(proc.pid), 5.0)      # exiting, then a zombie: both count
+    proc.wait()
+    assert not _exiting(proc.pid)                       # reaped: gone

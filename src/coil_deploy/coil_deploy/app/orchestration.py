@@ -35,6 +35,20 @@ _domain_locks: dict[int, object] = {}
 _claims = {'next': None, 'last': None}   # where this process's next pick starts; its last
 
 
+PF_EXITING = 0x4            # include/linux/sched.h: the task is getting shut down
+
+
+def _exiting(pid: int) -> bool:
+    """Whether process ``pid`` is in its exit (PF_EXITING in /proc/<pid>/stat's flags; its
+    main thread sets it first thing in do_exit)."""
+    try:
+        stat = open(f'/proc/{pid}/stat').read()
+    except OSError:
+        return False
+    fields = stat[stat.rindex(')') + 2:].split()    # (the name may hold spaces)
+    return bool(int(fields[6]) & PF_EXITING)        # field 9, flags
+
+
 def claim_domain_id(preferred: int | None = None) -> int:
     """A ROS_DOMAIN_ID held for this process by a lock file, so that concurrent runs and
     tests on this machine never share one. An id given by the user is kept (and locked
@@ -166,6 +180,17 @@ class GraphRun:
 
     def _dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def _wait_dying(self, timeout: float = 2.0) -> None:
+        """Wait (at most ``timeout``) for the node processes that are already exiting. A
+        killed process is seen gone by its peers at the start of its exit (ros/bond.py,
+        the death mutex), while the kernel may still be unmapping its memory for tens of
+        ms: a run its loss ended can be over before the process can be reaped, and it
+        must still count as lost (kill -9 safety_supervisor, make faults 2026-12-24)."""
+        deadline = time.monotonic() + timeout
+        for proc in self.procs.values():
+            while proc.poll() is None and _exiting(proc.pid) and time.monotonic() < deadline:
+                time.sleep(0.005)
 
     def _log_tail(self, name: str, lines: int = 3) -> str:
         try:
@@ -372,6 +397,7 @@ class GraphRun:
         while not self._name_intruder() and time.monotonic() < deadline:
             time.sleep(0.02)
         res.wall_time = time.monotonic() - t_start
+        self._wait_dying()
         for n, c in self._dead().items():       # one that died as the run ended (its loss
             self.lost.setdefault(n, c)          # ended it: the dead-man switch, say)
         if interrupted.is_set() and not self.monitor.finished.is_set():

@@ -21,8 +21,8 @@ import pytest
 
 from test_faults import Graph, _stop_graphs, assert_latency, deploying  # noqa: F401
 from graph_helpers import override
-from trust_helpers import (FBG, MODES, REALTIME_ARGS, REALTIME_VM, Bystander, Injector,
-                           Republisher, wait_started)
+from trust_helpers import (FBG, MODES, REALTIME_ARGS, Bystander, Injector, Republisher,
+                           realtime_allowance, wait_started)
 
 pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
 # a node stalled by this loaded machine must not be taken for a lost one here (the fault
@@ -31,10 +31,10 @@ PATIENT = ('/**:\n  ros__parameters:\n    supervisor:\n      node_silence: 0.8\n
 
 
 def files(tmp_path, duration: float, realtime: bool = False):
-    """The scenario files; realtime adds REALTIME_VM (trust_helpers)."""
+    """The scenario files; realtime adds trust_helpers.REALTIME_VM."""
     return (deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
                                                               PATIENT)]
-            + ([override(tmp_path, 'realtime_vm.yaml', REALTIME_VM)] if realtime else []))
+            + realtime_allowance(tmp_path, realtime))
 
 
 def _readers(g: Graph, topic: str) -> int:

@@ -25,7 +25,7 @@ import pytest
 from test_faults import (Graph, _stop_graphs, assert_latency, deploying,  # noqa: F401
                          once_more_on_a_latency_miss)
 from graph_helpers import ROOT, override
-from trust_helpers import (COMMANDS, LOSS_MODES, REALTIME_ARGS, REALTIME_VM, Watcher,
+from trust_helpers import (COMMANDS, MODES, REALTIME_ARGS, Watcher, realtime_allowance,
                            wait_started)
 
 pytestmark = [pytest.mark.graph(alone=True), pytest.mark.timeout(300)]
@@ -36,10 +36,10 @@ SETTLE_S = 0.5          # after a kill: what was in flight has arrived
 
 
 def files(tmp_path, duration: float = 30.0, realtime: bool = False):
-    """The scenario files; realtime adds REALTIME_VM (trust_helpers)."""
+    """The scenario files; realtime adds trust_helpers.REALTIME_VM."""
     return (deploying(tmp_path, duration=duration) + [override(tmp_path, 'patient.yaml',
                                                               PATIENT)]
-            + ([override(tmp_path, 'realtime_vm.yaml', REALTIME_VM)] if realtime else []))
+            + realtime_allowance(tmp_path, realtime))
 
 
 def _wait_commanding(g: Graph, w: Watcher, realtime: bool, t: float = 1.0) -> None:
@@ -67,7 +67,7 @@ def _alive(pids) -> list[int]:
     return alive
 
 
-@pytest.mark.parametrize('mode', LOSS_MODES)
+@pytest.mark.parametrize('mode', MODES)
 @once_more_on_a_latency_miss
 def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
     realtime = mode == 'realtime'
@@ -100,7 +100,7 @@ def test_killed_plant_stops_the_commands_and_breaks_plant_lost(tmp_path, mode):
                    last_arrival_ms=None if arrived is None else 1e3 * (arrived - t_kill))
 
 
-@pytest.mark.parametrize('mode', LOSS_MODES)
+@pytest.mark.parametrize('mode', MODES)
 @once_more_on_a_latency_miss
 def test_killed_bringup_plant_stops_on_its_own_and_bag_is_readable(tmp_path, mode):
     realtime = mode == 'realtime'

@@ -9,7 +9,7 @@ import os
 import threading
 import time
 
-from graph_helpers import teardown_deadline
+from graph_helpers import override, teardown_deadline
 
 FBG = '/fbg/joint_states'
 COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
@@ -26,7 +26,6 @@ COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
 # CI run, so they stay opt-in. At normal priority the plant stalled or broke on its own in
 # every realtime run of these tests (2026-12-17).
 MODES = ['lockstep'] + (['realtime'] if os.environ.get('COIL_DEPLOY_REALTIME_TESTS') else [])
-LOSS_MODES = MODES
 REALTIME_ARGS = ('--realtime', '--rt-priority', '50')
 # What these tests check in realtime is writer identity and process loss, not sensor timing:
 # on this VM a realtime graph's FBG deliveries stall for 0.1-0.36 s now and then (README,
@@ -38,6 +37,11 @@ REALTIME_ARGS = ('--realtime', '--rt-priority', '50')
 REALTIME_SENSOR_TIMEOUT_S = 0.8
 REALTIME_VM = ('/**:\n  ros__parameters:\n    supervisor:\n'
                f'      sensor_timeout: {REALTIME_SENSOR_TIMEOUT_S}\n')
+
+
+def realtime_allowance(tmp_path, realtime: bool) -> list:
+    """The REALTIME_VM parameter file to layer last in a realtime run (none in lockstep)."""
+    return [override(tmp_path, 'realtime_vm.yaml', REALTIME_VM)] if realtime else []
 
 
 class OutsideNode:

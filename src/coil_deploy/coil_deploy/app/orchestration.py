@@ -42,7 +42,8 @@ def _exiting(pid: int) -> bool:
     """Whether process ``pid`` is in its exit (PF_EXITING in /proc/<pid>/stat's flags; its
     main thread sets it first thing in do_exit)."""
     try:
-        stat = open(f'/proc/{pid}/stat').read()
+        with open(f'/proc/{pid}/stat') as f:
+            stat = f.read()
     except OSError:
         return False
     fields = stat[stat.rindex(')') + 2:].split()    # (the name may hold spaces)

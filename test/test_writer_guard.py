@@ -53,14 +53,19 @@ def test_a_pinned_writer_shown_nameless_for_a_moment_keeps_its_samples():
     assert guard.dropped == 0 and not guard.findings
 
 
-def test_a_new_nameless_writer_is_still_suspect():
-    """The exception is for the pinned GID only: another, nameless writer's topic is
-    suspect and its samples dropped (the rule the exception must not weaken)."""
+def test_a_new_nameless_writer_is_foreign_at_once_and_named_later():
+    """The exception is for the pinned GID only: another, nameless writer is reported by
+    GID on the first look (an active node pinned every expected writer) and its samples
+    dropped; when its name comes, the finding is reported again, named."""
     node, guard = active_guard()
     other = bytes([9] * 16) + bytes(8)
     node.graph[FBG] = [('plant_simulator', '/', PLANT_GID), (UNKNOWN[0], UNKNOWN[1], other)]
     guard.refresh(FBG)
-    assert not guard.admit(FBG) and FBG in guard.suspect and guard.dropped == 1
+    assert [f.writer.node for f in guard.findings] == ['']
+    assert not guard.admit(FBG) and guard.dropped == 1
+    node.graph[FBG][-1] = ('fbg_spoofer', '/', other)
+    guard.refresh(FBG)
+    assert not guard.unnamed and not guard.admit(FBG)
 
 
 def test_a_new_match_is_reported_with_when_it_happened():
@@ -106,17 +111,18 @@ def test_the_poll_reads_a_publisher_list_only_where_it_can_have_changed(monkeypa
     guard.poll()                                    # the count changed: read, found
     assert node.list_reads == 1
     assert [f.writer.node for f in guard.findings] == ['fbg_republisher']
-    # a new nameless writer: read on every poll (its count showed it) until it has a name
+    # a new nameless writer: reported by GID at once, then read on every poll (it awaits
+    # its name) until it has one
     third = bytes([7] * 16) + bytes(8)
     node.graph[FBG].append((UNKNOWN[0], UNKNOWN[1], third))
     node.list_reads = 0
     for _ in range(3):
         clock[0] += 0.001
         guard.poll()
-    assert node.list_reads == 3 and FBG in guard.suspect
+    assert node.list_reads == 3 and guard.findings[-1].writer.node == ''
     node.graph[FBG][-1] = ('fbg_spoofer', '/', third)
     guard.poll()
-    assert FBG not in guard.suspect and guard.findings[-1].writer.node == 'fbg_spoofer'
+    assert not guard.unnamed
     # the backstop: a list is read again after FULL_READ_S whatever the count says
     node.list_reads = 0
     clock[0] += 0.01

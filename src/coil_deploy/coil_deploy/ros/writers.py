@@ -25,8 +25,8 @@ of its topic is pinned (WriterIdentity.sample with gid None); while a foreign on
 present every sample of that topic is dropped (counted, on /diagnostics). A new writer
 whose node name the graph does not know yet (rmw_fastrtps learns names from the
 participant's ros_discovery_info, which arrives ~1 ms after the endpoint) makes its topic
-``suspect``: samples are dropped and the graph re-read on each until the name is known
-(at most UNKNOWN_NAME_S, then it is reported by GID).
+``suspect`` before activation (samples judged at activation); once the node is active
+it is reported by GID at once, and again by name when the name is known.
 
 The node reacts to findings through ``node.on_foreign_writer(finding)`` (the supervisor
 breaks, the plant stops, the controllers stop commanding); a node may accept samples
@@ -49,7 +49,13 @@ from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity, g
 
 POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
 FULL_READ_S = 0.5                 # every input's publisher list read at least this often
-UNKNOWN_NAME_S = 0.05             # how long a new writer may stay nameless (once active)
+# How long a new writer may stay nameless once the node is active: not at all. By then
+# every expected writer is pinned or missing (those are awaited ACTIVATION_WAIT_S), so a
+# new writer is foreign whatever its name: it is reported by GID at once and the report
+# amended when the name comes (_named). Waiting 50 ms for the name was most of the
+# detection latency: from the graph's first match to the break 58-91 ms in 24 runs of
+# test_foreign_writer (2026-12-24), and one make-faults miss at 100.9 ms
+UNKNOWN_NAME_S = 0.0
 # Activation waits (samples judged as before it meanwhile) while a writer is nameless in
 # this node's graph: measured here, a legitimate writer's name stayed unknown to one node
 # for longer than 50 ms at start-up

@@ -11,7 +11,9 @@ and M times on R4-A in realtime; every other run of each kind adds 1 mrad FBG no
 (coil_deploy.ros.bystander) joins the run's domain, subscribes every design.md topic and
 /rosout, listens 0.4-1 s and leaves, again and again (each time a new DDS participant, 0.3 s
 apart) from start-up until the graph has gone; its QoS mode cycles topic / echo / default /
-best_available (coil_deploy/ros/bystander.py). These scenarios are nominal, so any outcome but
+best_available (coil_deploy/ros/bystander.py), and in every other group of four runs it
+runs on Fast DDS's defaults instead of the graph's profiles (an empty profiles file: shared-
+memory ports, as rqt or `ros2 topic echo` of a full install have). These scenarios are nominal, so any outcome but
 'completed' (a break, even one after the procedure's end, a failure, a timeout) is an
 unexpected break. Writes OUT/results.json (every run: outcome, break reason, wall time,
 the bystander's joins, those wholly inside the run, the first ERROR of the logs and the
@@ -47,6 +49,11 @@ BRINGUP = ROOT / 'launch_scripts' / 'bringup.py'
 R3A = ROOT / 'config' / 'r3a_force_regulation.yaml'
 R4A = ROOT / 'config' / 'r4a_deployment.yaml'
 QOS_CYCLE = ('topic', 'echo', 'default', 'best_available')
+# the bystander's Fast DDS profiles: the graph's (ros/fastdds_profiles.xml: loopback UDP)
+# or Fast DDS's own defaults (shared-memory ports), four runs each in turn
+BYSTANDER_DDS = ('packaged', 'fast-dds-defaults')
+EMPTY_PROFILES = ('<?xml version="1.0" encoding="UTF-8" ?>\n'
+                  '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
 TIMING_TOPIC = '/fbg/joint_states'     # volatile in every QoS mode: no history replayed
 # First guesses of start-up (bringup launch -> plant started) and real-time factor,
 # measured here (2 cores): replaced by the previous runs' measurements
@@ -130,6 +137,7 @@ def plan(args, layers) -> list[dict]:
                          'noise': args.noise if noisy else 0.0,
                          'files': [str(f) for f in files if f is not None],
                          'qos': QOS_CYCLE[i % len(QOS_CYCLE)],
+                         'bystander_dds': BYSTANDER_DDS[(i // 4) % 2],
                          'rt_priority': args.rt_priority if kind == 'realtime' else 0})
     return runs
 
@@ -238,8 +246,13 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
                 '/rosout', '--qos', run['qos'], '--join-after', f'{join_after:.3f}',
                 '--stay', f'{stay:.3f}', '--pause', '0.3', '--repeat', '500', '--until-idle',
                 '--poll-graph', '1']
+    bys_env = env
+    if run.get('bystander_dds') == 'fast-dds-defaults':
+        (rdir / 'fastdds_defaults.xml').write_text(EMPTY_PROFILES)
+        bys_env = dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=str(rdir / 'fastdds_defaults.xml'))
     record = {'name': run['name'], 'kind': run['kind'], 'noise_rad': run['noise'],
-              'bystander_qos': run['qos'], 'domain_id': domain,
+              'bystander_qos': run['qos'], 'bystander_dds': run.get('bystander_dds'),
+              'domain_id': domain,
               'bystander_first_join_after_s': round(join_after, 3),
               'bystander_stay_s': round(stay, 3)}
     record['load_before'] = round(os.getloadavg()[0], 2)
@@ -251,7 +264,7 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
         bys_argv = [sys.executable, '-c', 'pass']          # a stand-in that joins nothing
         record['bystander_qos'] = None
     with open(rdir / 'bystander.json', 'w') as o, open(rdir / 'bystander.err', 'w') as e:
-        bys = subprocess.Popen(bys_argv, stdout=o, stderr=e, env=env, cwd=ROOT,
+        bys = subprocess.Popen(bys_argv, stdout=o, stderr=e, env=bys_env, cwd=ROOT,
                                start_new_session=True)
     timed_out = False
     try:
@@ -395,7 +408,8 @@ def main(argv=None) -> int:
         r = run_one(run, out, timing, rng, args.run_timeout)
         records.append(r)
         print(f"[{i + 1}/{len(runs)}] {r['name']}: {r['outcome']} (exit {r['exit_code']}), "
-              f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']}: {r['bystander_visits']} "
+              f"{r['wall_s']:.1f} s; bystander {r['bystander_qos']} "
+              f"({r.get('bystander_dds')}): {r['bystander_visits']} "
               f"joins ({r['visits_inside_run']} inside the run), {r['bystander_messages']} msgs"
               + (f"; UNEXPECTED: {r['reason']}" if r['unexpected'] else '')
               + (f"; F_e(T) {r['quality']['force_error_pct']:.2f} % off F*, max |dw| "

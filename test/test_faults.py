@@ -102,12 +102,13 @@ def once_more_on_a_latency_miss(test):
     a second miss. With COIL_DEPLOY_FAULT_LOG set (`make faults`, which measures), there is
     no second run: the miss counts.
 
-    Why: after a kill -9 the graph can stall for 1-3 s before the loss is seen (README,
-    known limitations). Fresh-clone CI of 6683a7c: kill -9 bringup.py, its bond seen
-    closed 1000 ms after the kill. Suite runs of 2026-12-23: kill -9 base_controller,
-    1004 ms; kill -9 safety_supervisor, 1006 ms. Standalone: 3 of 62 supervisor kills,
-    3003-3007 ms. The miss is reported as a warning in the suite's summary. The README counts
-    the stall as a limitation; it is not hidden."""
+    Why: `make test` runs on CI machines of unknown load. Until 2026-12-24 the graph could
+    also stall for 1-3 s after a kill -9 (a killed writer left a shared-memory port's mutex
+    locked; README, "The post-kill stall"): fresh-clone CI of 6683a7c, kill -9 bringup.py,
+    its bond seen closed 1000 ms after the kill; suite runs of 2026-12-23, kill -9
+    base_controller 1004 ms, safety_supervisor 1006 ms; standalone, 3 of 62 supervisor
+    kills, 3003-3007 ms. User data now goes over loopback UDP, which removes that cause.
+    The miss is reported as a warning in the suite's summary; it is not hidden."""
     @functools.wraps(test)
     def run(**kwargs):
         try:

@@ -181,17 +181,52 @@ def _fast_dds_errors(profiles: str) -> str:
 
 def test_the_packaged_profiles_set_a_50ms_reliable_heartbeat(monkeypatch):
     import xml.etree.ElementTree as ET
-    from coil_deploy.ros.qos import DDS_PROFILES_ENV, use_dds_profiles
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, dds_profiles_file, use_dds_profiles
     monkeypatch.delenv(DDS_PROFILES_ENV, raising=False)
     path = use_dds_profiles()
     import os
     assert os.environ[DDS_PROFILES_ENV] == path
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
-    writer = ET.parse(path).getroot().find('p:data_writer', ns)
-    assert writer.get('is_default_profile') == 'true'
-    period = writer.find('p:times/p:heartbeatPeriod', ns)
-    assert (int(period.find('p:sec', ns).text), int(period.find('p:nanosec', ns).text)) == \
-        (0, 50_000_000)
+    for path in (dds_profiles_file('LOCALHOST'), dds_profiles_file('SUBNET')):
+        writer = ET.parse(path).getroot().find('p:data_writer', ns)
+        assert writer.get('is_default_profile') == 'true'
+        period = writer.find('p:times/p:heartbeatPeriod', ns)
+        assert (int(period.find('p:sec', ns).text), int(period.find('p:nanosec', ns).text)) \
+            == (0, 50_000_000), path
+
+
+def test_the_profiles_file_follows_the_discovery_range(monkeypatch):
+    """Loopback UDP only where DDS stays on this machine: LOCALHOST (or the deprecated
+    ROS_LOCALHOST_ONLY=1 with no range set); a wider range gets the file without the
+    127.0.0.1 locator (containers and hosts must reach each other)."""
+    from pathlib import Path as P
+    from coil_deploy.ros.qos import dds_profiles_file
+    name = lambda r=None: P(dds_profiles_file(r)).name    # noqa: E731
+    assert name('LOCALHOST') == name('localhost') == 'fastdds_profiles_localhost.xml'
+    assert name('SUBNET') == name('SYSTEM_DEFAULT') == name('OFF') == 'fastdds_profiles.xml'
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    monkeypatch.setenv('ROS_LOCALHOST_ONLY', '1')
+    assert name() == 'fastdds_profiles.xml'               # the range wins, as in rcl
+    monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    assert name() == 'fastdds_profiles_localhost.xml'
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY')
+    assert name() == 'fastdds_profiles.xml'               # rcl's default range: SUBNET
+
+
+def test_the_two_profiles_files_differ_only_in_the_loopback_locator():
+    """One set of settings, written in two files: they must not drift apart."""
+    import xml.etree.ElementTree as ET
+    from coil_deploy.ros.qos import dds_profiles_file
+    ns = 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'
+    local = ET.parse(dds_profiles_file('LOCALHOST')).getroot()
+    wide = ET.parse(dds_profiles_file('SUBNET')).getroot()
+    rtps = local.find(f'{{{ns}}}participant/{{{ns}}}rtps')
+    locators = rtps.find(f'{{{ns}}}defaultUnicastLocatorList')
+    address = locators.find(f'{{{ns}}}locator/{{{ns}}}udpv4/{{{ns}}}address')
+    assert address.text.strip() == '127.0.0.1' and len(list(locators)) == 1
+    rtps.remove(locators)
+    canon = lambda e: ET.canonicalize(ET.tostring(e), strip_text=True)   # noqa: E731
+    assert canon(local) == canon(wide)
 
 
 def test_a_users_profiles_file_is_kept(monkeypatch, tmp_path):
@@ -204,10 +239,44 @@ def test_a_users_profiles_file_is_kept(monkeypatch, tmp_path):
 def test_fast_dds_reads_the_packaged_profiles_without_error(tmp_path, monkeypatch):
     """Fast DDS parses the file at a process's first participant and says so on a wrong
     tag (the control: a misspelt element is reported)."""
-    from coil_deploy.ros.qos import DDS_PROFILES_ENV, use_dds_profiles
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, dds_profiles_file
     monkeypatch.delenv(DDS_PROFILES_ENV, raising=False)
-    path = use_dds_profiles()
-    assert _fast_dds_errors(path) == ''
+    for path in (dds_profiles_file('LOCALHOST'), dds_profiles_file('SUBNET')):
+        assert _fast_dds_errors(path) == '', path
     typo = tmp_path / 'typo.xml'
     typo.write_text(open(path).read().replace('heartbeatPeriod>', 'heartbeatPeriodX>'))
     assert 'Error parsing' in _fast_dds_errors(str(typo))
+
+
+_PORT_MAPS = ('import sys, time, rclpy; from std_msgs.msg import Bool; '
+              'rclpy.init(domain_id=int(sys.argv[1])); n = rclpy.create_node("probe"); '
+              'n.create_subscription(Bool, "/probe", lambda m: None, 10); '
+              'n.create_publisher(Bool, "/probe", 10).publish(Bool(data=True)); '
+              'rclpy.spin_once(n, timeout_sec=0.2); '
+              'print(sum("fastrtps_port" in line for line in open("/proc/self/maps")))')
+
+
+def _shared_memory_ports(profiles: str) -> int:
+    """How many Fast DDS shared-memory port segments a participant maps."""
+    import os
+    import subprocess
+    from coil_deploy.app.orchestration import claim_domain_id
+    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=profiles,
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([sys.executable, '-c', _PORT_MAPS, str(claim_domain_id())],
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return int(proc.stdout.strip().splitlines()[-1])
+
+
+def test_the_packaged_profiles_keep_user_data_out_of_shared_memory(monkeypatch):
+    """Loopback UDP as the one unicast locator: a participant opens no shared-memory port,
+    so no killed process can leave one locked (README, "The post-kill stall"). The control:
+    the file without the locator list maps ports (Fast DDS's default locators)."""
+    from coil_deploy.ros.qos import DDS_PROFILES_ENV, dds_profiles_file, use_dds_profiles
+    monkeypatch.delenv(DDS_PROFILES_ENV, raising=False)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    packaged = use_dds_profiles()
+    assert packaged == dds_profiles_file('LOCALHOST')
+    assert _shared_memory_ports(packaged) == 0
+    assert _shared_memory_ports(dds_profiles_file('SUBNET')) > 0

@@ -249,19 +249,23 @@ def test_ament_index_resolves_the_install(workspace):
 
 
 def test_the_install_carries_its_fast_dds_profiles(workspace):
-    """ros/fastdds_profiles.xml is package data: a colcon install's node points Fast DDS at
-    its own installed copy (ros/qos.py use_dds_profiles), identical to the source."""
+    """ros/fastdds_profiles*.xml are package data: a colcon install's node points Fast DDS
+    at its own installed copy (ros/qos.py use_dds_profiles), identical to the source: the
+    loopback one for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the other for SUBNET."""
     code = textwrap.dedent('''
         import os
         os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
-        from coil_deploy.ros.qos import use_dds_profiles
-        print(use_dds_profiles())
+        from coil_deploy.ros.qos import dds_profiles_file, use_dds_profiles
+        print(use_dds_profiles(), dds_profiles_file('SUBNET'))
     ''')
-    proc = sourced(workspace, f'python -c {shlex.quote(code)}')
+    proc = sourced(workspace, 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
+                              f'python -c {shlex.quote(code)}')
     assert proc.returncode == 0, proc.stderr
-    path = Path(proc.stdout.strip().splitlines()[-1])
-    assert workspace / 'install' in path.parents, path
-    assert path.read_text() == (PKG_SRC / PACKAGE / 'ros' / 'fastdds_profiles.xml').read_text()
+    paths = [Path(p) for p in proc.stdout.strip().splitlines()[-1].split()]
+    assert [p.name for p in paths] == ['fastdds_profiles_localhost.xml', 'fastdds_profiles.xml']
+    for path in paths:
+        assert workspace / 'install' in path.parents, path
+        assert path.read_text() == (PKG_SRC / PACKAGE / 'ros' / path.name).read_text()
 
 
 def test_ros2_run_lookup_finds_every_executable(workspace, tmp_path):

@@ -22,7 +22,8 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test']),
     package_data={'coil_deploy.core.plant': ['plant_kernel.c'],
-                  'coil_deploy.ros': ['fastdds_profiles.xml']},
+                  'coil_deploy.ros': ['fastdds_profiles.xml',
+                                      'fastdds_profiles_localhost.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

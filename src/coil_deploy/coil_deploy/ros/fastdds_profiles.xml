@@ -12,11 +12,15 @@
   all six within 0.45 s, a separate-process start-up 2.3 s shorter).
 
   A reliable writer announces what it holds (heartbeat) every 50 ms instead of every 3 s. A lockstep sample lost on its
-  way (a reader stalled on a loaded machine, its shared-memory port full) is repaired only
+  way (a reader stalled on a loaded machine, its receive queue full) is repaired only
   when the reader learns of it: from the next sample, which lockstep does not send until it
   arrives, or from the writer's next heartbeat. With 3 s, one lost sample held a
   writer-reader pair for 1-2 s (the soak's unexpected breaks, README). QoS policies are
   still the ROS ones (rmw_fastrtps sets them over these profiles).
+
+  With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ros/qos.py loads
+  fastdds_profiles_localhost.xml instead: these two changes and loopback UDP for user
+  data (no shared-memory ports).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="coil_deploy_participant" is_default_profile="true">

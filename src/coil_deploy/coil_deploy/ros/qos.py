@@ -60,14 +60,30 @@ def recorder_qos(role: str, realtime: bool) -> QoSProfile:
 DDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 
 
+def dds_profiles_file(discovery_range: str | None = None) -> str:
+    """The packaged profiles for a discovery range: fastdds_profiles_localhost.xml (user data
+    over loopback UDP, no shared-memory ports: README "The post-kill stall") when DDS stays
+    on this machine, fastdds_profiles.xml otherwise (a graph over containers or hosts must
+    not announce 127.0.0.1). ``discovery_range``: ROS_AUTOMATIC_DISCOVERY_RANGE's value
+    (default: the environment's; ROS_LOCALHOST_ONLY=1 counts as LOCALHOST when it is unset,
+    as rcl reads them)."""
+    from importlib.resources import files
+    if discovery_range is None:
+        discovery_range = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or (
+            'LOCALHOST' if os.environ.get('ROS_LOCALHOST_ONLY') == '1' else '')
+    name = ('fastdds_profiles_localhost.xml' if discovery_range.upper() == 'LOCALHOST'
+            else 'fastdds_profiles.xml')
+    return str(files('coil_deploy.ros') / name)
+
+
 def use_dds_profiles() -> str:
-    """Point Fast DDS at coil_deploy's profiles (ros/fastdds_profiles.xml: a 50 ms reliable
-    heartbeat) unless the user has named a file of their own; returns the file in use.
-    Called before the process's first rclpy.init (Fast DDS reads the file once, at its
-    first participant); child processes inherit it."""
+    """Point Fast DDS at coil_deploy's profiles (dds_profiles_file: 30 start-up
+    announcements, a 50 ms reliable heartbeat; for LOCALHOST also loopback UDP) unless the
+    user has named a file of their own; returns the file in use. Called before the
+    process's first rclpy.init (Fast DDS reads the file once, at its first participant);
+    child processes inherit it."""
     if os.environ.get(DDS_PROFILES_ENV):
         return os.environ[DDS_PROFILES_ENV]
-    from importlib.resources import files
-    path = str(files('coil_deploy.ros') / 'fastdds_profiles.xml')
+    path = dds_profiles_file()
     os.environ[DDS_PROFILES_ENV] = path
     return path

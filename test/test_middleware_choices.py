@@ -165,15 +165,21 @@ _MAKE_NODE = ('import rclpy; rclpy.init(domain_id=int(__import__("sys").argv[1])
               'n = rclpy.create_node("probe"); n.destroy_node(); rclpy.shutdown()')
 
 
-def _fast_dds_errors(profiles: str) -> str:
+def _run_with_profiles(profiles: str, code: str):
+    """``code`` in a fresh process (one participant) with Fast DDS reading ``profiles``."""
     import os
     import subprocess
     from coil_deploy.app.orchestration import claim_domain_id
     env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=profiles,
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.run([sys.executable, '-c', _MAKE_NODE, str(claim_domain_id())],
+    proc = subprocess.run([sys.executable, '-c', code, str(claim_domain_id())],
                           env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _fast_dds_errors(profiles: str) -> str:
+    proc = _run_with_profiles(profiles, _MAKE_NODE)
     # (Fast DDS logs to stdout)
     return '\n'.join(line for line in (proc.stdout + proc.stderr).splitlines()
                      if 'XMLPARSER' in line)
@@ -258,15 +264,7 @@ _PORT_MAPS = ('import sys, time, rclpy; from std_msgs.msg import Bool; '
 
 def _shared_memory_ports(profiles: str) -> int:
     """How many Fast DDS shared-memory port segments a participant maps."""
-    import os
-    import subprocess
-    from coil_deploy.app.orchestration import claim_domain_id
-    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=profiles,
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.run([sys.executable, '-c', _PORT_MAPS, str(claim_domain_id())],
-                          env=env, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    return int(proc.stdout.strip().splitlines()[-1])
+    return int(_run_with_profiles(profiles, _PORT_MAPS).stdout.strip().splitlines()[-1])
 
 
 def test_the_packaged_profiles_keep_user_data_out_of_shared_memory(monkeypatch):

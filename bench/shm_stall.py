@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The post-kill publish stall, reproduced outside the graph (README, known limitations).
+"""The post-kill publish stall, reproduced outside the graph (README, "The post-kill stall").
 
 A reader process, a writer that floods the reader's topic (the victim) and this process,
 a second writer to the same reader that times each of its publishes. The victim is killed

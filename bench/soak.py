@@ -12,10 +12,10 @@ and M times on R4-A in realtime; every other run of each kind adds 1 mrad FBG no
 /rosout, listens 0.4-1 s and leaves, again and again (each time a new DDS participant, 0.3 s
 apart) from start-up until the graph has gone; its QoS mode cycles topic / echo / default /
 best_available (coil_deploy/ros/bystander.py), and in every other group of four runs it
-runs on Fast DDS's defaults instead of the graph's profiles (an empty profiles file: shared-
-memory ports, as rqt or `ros2 topic echo` of a full install have). These scenarios are nominal, so any outcome but
-'completed' (a break, even one after the procedure's end, a failure, a timeout) is an
-unexpected break. Writes OUT/results.json (every run: outcome, break reason, wall time,
+runs on Fast DDS's defaults instead of the graph's profiles (an empty profiles file:
+shared-memory ports, as rqt or `ros2 topic echo` of a full install have). These
+scenarios are nominal, so any outcome but 'completed' (a break, even one after the
+procedure's end, a failure, a timeout) is an unexpected break. Writes OUT/results.json (every run: outcome, break reason, wall time,
 the bystander's joins, those wholly inside the run, the first ERROR of the logs and the
 bystander's last join / subscribe / leave before it) and prints a table; OUT/runs/<run>/ keeps
 each run's logs, summary.json and bystander.json (the bag only for unexpected breaks, or
@@ -49,7 +49,7 @@ BRINGUP = ROOT / 'launch_scripts' / 'bringup.py'
 R3A = ROOT / 'config' / 'r3a_force_regulation.yaml'
 R4A = ROOT / 'config' / 'r4a_deployment.yaml'
 QOS_CYCLE = ('topic', 'echo', 'default', 'best_available')
-# the bystander's Fast DDS profiles: the graph's (ros/fastdds_profiles.xml: loopback UDP)
+# the bystander's Fast DDS profiles: the graph's (ros/qos.py use_dds_profiles: loopback UDP)
 # or Fast DDS's own defaults (shared-memory ports), four runs each in turn
 BYSTANDER_DDS = ('packaged', 'fast-dds-defaults')
 EMPTY_PROFILES = ('<?xml version="1.0" encoding="UTF-8" ?>\n'

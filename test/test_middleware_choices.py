@@ -254,7 +254,7 @@ def test_fast_dds_reads_the_packaged_profiles_without_error(tmp_path, monkeypatc
     assert 'Error parsing' in _fast_dds_errors(str(typo))
 
 
-_PORT_MAPS = ('import sys, time, rclpy; from std_msgs.msg import Bool; '
+_PORT_MAPS = ('import sys, rclpy; from std_msgs.msg import Bool; '
               'rclpy.init(domain_id=int(sys.argv[1])); n = rclpy.create_node("probe"); '
               'n.create_subscription(Bool, "/probe", lambda m: None, 10); '
               'n.create_publisher(Bool, "/probe", 10).publish(Bool(data=True)); '

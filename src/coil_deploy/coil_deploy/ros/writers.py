@@ -49,13 +49,6 @@ from coil_deploy.core.safety.writers import FOREIGN_PUBLISHER, WriterIdentity, g
 
 POLL_S = 0.05                     # graph check at 20 Hz (besides the matched events)
 FULL_READ_S = 0.5                 # every input's publisher list read at least this often
-# How long a new writer may stay nameless once the node is active: not at all. By then
-# every expected writer is pinned or missing (those are awaited ACTIVATION_WAIT_S), so a
-# new writer is foreign whatever its name: it is reported by GID at once and the report
-# amended when the name comes (_named). Waiting 50 ms for the name was most of the
-# detection latency: from the graph's first match to the break 58-91 ms in 24 runs of
-# test_foreign_writer (2026-12-24), and one make-faults miss at 100.9 ms
-UNKNOWN_NAME_S = 0.0
 # Activation waits (samples judged as before it meanwhile) while a writer is nameless in
 # this node's graph: measured here, a legitimate writer's name stayed unknown to one node
 # for longer than 50 ms at start-up
@@ -134,12 +127,16 @@ class WriterGuard:
             if who[0] == UNKNOWN[0] or who[1] == UNKNOWN[1]:
                 first = self.nameless.setdefault(gid, now)
                 waited = now - max(first, self.activation_asked or now)
-                # a writer expected but not seen at activation (this participant discovered
-                # it late: measured 60 ms after activation, named 95 ms after appearing)
-                # may be it: its name is awaited as long as at activation
-                limit = ACTIVATION_WAIT_S if inp.missing else UNKNOWN_NAME_S
+                # Once active, a new writer is foreign whatever its name (every expected
+                # writer is pinned or missing): reported by GID at once, the report amended
+                # when the name comes (_named). Waiting 50 ms for the name, as until
+                # 2026-12-24, was most of the detection latency: the graph's first match
+                # to the break 58-91 ms in 24 runs of test_foreign_writer, 3.6-11.8 ms
+                # without it. But a writer expected and not seen at activation (this
+                # participant discovered it late: measured 60 ms after activation, named
+                # 95 ms after appearing) may be it: its name is awaited as at activation
                 if (not self.ids.active and not self._judge_nameless) \
-                        or waited < limit:
+                        or (inp.missing and waited < ACTIVATION_WAIT_S):
                     nameless = True                  # judged once its name is known
                     continue
                 who = ('', '')
@@ -167,7 +164,7 @@ class WriterGuard:
         self._handle(self.ids.publishers_seen(topic, endpoints, now))
 
     def _named(self, topic: str, gid: bytes, who: tuple[str, str]) -> None:
-        """A writer reported by GID (its name was not known within UNKNOWN_NAME_S) has
+        """A writer reported by GID (its name was not known when it was seen) has
         a name now: report it again, named, and let the node amend its break reason."""
         finding = self.unnamed.pop((topic, gid_key(gid)), None)
         if finding is None:
@@ -242,7 +239,7 @@ class WriterGuard:
             return                               # poll() tries again
         if self.suspect:
             self._judge_nameless = True          # waited long enough: foreign, by GID
-            self.activation_asked = now - UNKNOWN_NAME_S
+            self.activation_asked = now
             for topic in self.expected:
                 self.refresh(topic, now)
         self._handle(self.ids.activate(now))

@@ -87,6 +87,22 @@ def test_every_client_learns_of_the_death():
     assert {w.lost_by for w in watches} == {'owner died'}
 
 
+def test_check_asks_the_death_mutex_without_waiting():
+    # BondWatch.check (a realtime loop's question each pass) answers from a trylock; on a
+    # slot no thread waits on it alone can see the death (EBUSY while the server lives)
+    domain = _domain()
+    proc = _server(domain)
+    watch = _watch(domain)
+    mutex, slot = watch._death
+    spare = (slot + 1) % mutex.SLOTS            # no client of this test holds it
+    assert not any(watch.check() or mutex.owner_dead_now(spare) for _ in range(200))
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert _until(lambda: mutex.owner_dead_now(spare), timeout=2.0)
+    assert _until(watch.check, timeout=2.0)
+    assert watch.lost_by == 'owner died'
+
+
 @pytest.mark.parametrize('then', ['kill', 'exit'])
 def test_an_orderly_end_is_not_a_loss(then):
     domain = _domain()
@@ -103,6 +119,7 @@ def test_an_orderly_end_is_not_a_loss(then):
         proc.stdin.flush()
     proc.wait()
     time.sleep(0.2)
+    assert not watch.check()            # the holder unlocked: the trylock takes it, no loss
     assert watch.ended and not watch.lost, (watch.lost_by, watch.lost_at)
 
 

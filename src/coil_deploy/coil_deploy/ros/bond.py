@@ -24,6 +24,7 @@ not a loss), then says BYE. Without the mutex (no glibc), the socket alone does 
     server = BondServer(BOND_PLANT)          # in the plant
     watch = BondWatch(BOND_PLANT)            # in every node that needs the plant
     watch.poll()                             # from a timer: connects once it can
+    watch.check()                            # a loop thread: the mutex asked now, no wait
     watch.lost_at                            # time.monotonic() of the loss, or None
     watch.lost_by                            # 'owner died' (the mutex) or 'socket closed'
 
@@ -84,7 +85,8 @@ class DeathMutex:
                 lib = ctypes.CDLL(None)
                 for name in ('pthread_mutexattr_init', 'pthread_mutexattr_setpshared',
                              'pthread_mutexattr_setrobust', 'pthread_mutex_init',
-                             'pthread_mutex_lock', 'pthread_mutex_unlock'):
+                             'pthread_mutex_lock', 'pthread_mutex_trylock',
+                             'pthread_mutex_unlock'):
                     getattr(lib, name).argtypes = [ctypes.c_void_p] + (
                         [ctypes.c_int] if name.endswith(('pshared', 'robust')) else
                         [ctypes.c_void_p] if name == 'pthread_mutex_init' else [])
@@ -144,6 +146,15 @@ class DeathMutex:
         if rc in (0, errno.EOWNERDEAD):
             lib.pthread_mutex_unlock(self.ptr(slot))    # (its only waiter: nobody needs it)
         return rc != 0
+
+    def owner_dead_now(self, slot: int) -> bool:
+        """Without waiting: has the holder's process died? (EBUSY while it lives; a waiter
+        that took the dead owner's lock first leaves it ENOTRECOVERABLE.)"""
+        lib = self.libc()
+        rc = lib.pthread_mutex_trylock(self.ptr(slot))
+        if rc in (0, errno.EOWNERDEAD):
+            lib.pthread_mutex_unlock(self.ptr(slot))    # (0: an orderly end, not a loss)
+        return rc in (errno.EOWNERDEAD, errno.ENOTRECOVERABLE)
 
 
 class BondServer:
@@ -221,6 +232,7 @@ class BondWatch:
         self.socket_closed_at: float | None = None    # the socket's EOF (monotonic), if any
         self._loss = threading.Lock()
         self.sock: socket.socket | None = None
+        self._death: tuple[DeathMutex, int] | None = None   # the mutex and slot waited on
 
     def poll(self) -> bool:
         """Try to connect (cheap: one syscall); True once connected."""
@@ -276,6 +288,7 @@ class BondWatch:
             return
         finally:
             os.close(fd)
+        self._death = (mutex, slot)
         self.armed = True
         if mutex.wait_owner_death(slot):
             self._lost('owner died')
@@ -289,4 +302,13 @@ class BondWatch:
 
     @property
     def lost(self) -> bool:
+        return self.lost_at is not None
+
+    def check(self) -> bool:
+        """``lost``, with the death mutex also asked now, without waiting: for a realtime
+        loop thread, which runs every 1 ms at the top priority, while the waiting thread
+        needs a CPU and the GIL before it can report (beside SCHED_FIFO threads)."""
+        death = self._death
+        if self.lost_at is None and death is not None and death[0].owner_dead_now(death[1]):
+            self._lost('owner died')
         return self.lost_at is not None

@@ -145,6 +145,9 @@ class RealtimeDriving:
         self.plant.command(tau=self.torque.latest(), wdot=self.wdot.latest(),
                            injection=self.injection.latest())
         self._check_supervisor()
+        self.check_orchestrator()
+        if self.finished:
+            return
         st = self.status.latest()
         how = self.deadman.silent(time.monotonic(), spoken=self.last_status_wall is not None,
                                   waiting_since=self.last_status_wall)

@@ -65,7 +65,7 @@ class PlantStops:
         self.supervisor_bond.poll()
         k = self.plant.tick
         how = self.deadman.gone(
-            time.monotonic(), bond_lost=self.supervisor_bond.lost,
+            time.monotonic(), bond_lost=self.supervisor_bond.check(),
             bond_connected=self.supervisor_bond.connected,
             last_verdict=self.last_arrival.get(SUPERVISOR),
             latest_verdict_tick=self.status.latest_tick,
@@ -115,23 +115,39 @@ class PlantStops:
 
     def _watch_orchestrator(self) -> None:
         """10 ms: the orchestrator's bond closed without a goodbye: bringup.py (and its
-        recorder) is gone; stop the procedure, then leave (nobody else will stop us)."""
+        recorder) is gone; stop the procedure, then leave (nobody else will stop us).
+        Realtime: the loop thread asks the bond every pass first (check_orchestrator)."""
         watch = self.orchestrator_bond
         watch.poll()
         if not watch.lost:
             return
-        ago = time.monotonic() - watch.lost_at
-        if self.started and not self.finished:
-            why = (f'orchestrator_lost: bringup.py (the orchestrator and the recorder) is gone '
-                   f'(its bond socket closed; seen {ago * 1e3:.0f} ms later)')
-            # when the kernel closed it (a process killed with -9 has its memory unmapped
-            # first): the final report says, so a latency can be told apart
-            self.deadman_values = [('bond_closed_wall', f'{watch.lost_wall:.6f}')]
-            if self.realtime:
-                with self._rt_lock:
-                    self._stop_on_its_own(why, end=True)
-            else:
-                self._stop_on_its_own(why, end=True)
+        if self.realtime:
+            with self._rt_lock:
+                self._orchestrator_lost()
+        else:
+            self._orchestrator_lost()
         stop = self.__dict__.get('stop_event')
-        if ago > 0.5 and stop is not None and not stop.is_set():
+        if time.monotonic() - watch.lost_at > 0.5 and stop is not None and not stop.is_set():
             stop.set()                      # the final report had time to go out
+
+    def check_orchestrator(self) -> None:
+        """Realtime, each loop pass (holding _rt_lock): the orchestrator's death mutex asked
+        now. With the executor's 10 ms timer alone, a kill -9 of bringup.py took 105 ms to
+        the stop: the bond reported 36 ms after the kill, the timer ran 43 ms after that
+        (beside SCHED_FIFO nodes; measured 2026-12-24)."""
+        if self.orchestrator_bond.check():
+            self._orchestrator_lost()
+
+    def _orchestrator_lost(self) -> None:
+        """The procedure ends here (realtime: the caller holds _rt_lock)."""
+        if not self.started or self.finished or self.deadman_reason:
+            return
+        watch = self.orchestrator_bond
+        ago = time.monotonic() - watch.lost_at
+        how = 'its death mutex' if watch.lost_by == 'owner died' else 'its bond socket closed'
+        why = (f'orchestrator_lost: bringup.py (the orchestrator and the recorder) is gone '
+               f'({how}; seen {ago * 1e3:.0f} ms later)')
+        # when the bond saw it (a process killed with -9 has its memory unmapped before its
+        # sockets close): the final report says, so a latency can be told apart
+        self.deadman_values = [('bond_closed_wall', f'{watch.lost_wall:.6f}')]
+        self._stop_on_its_own(why, end=True)

@@ -103,6 +103,25 @@ def test_check_asks_the_death_mutex_without_waiting():
     assert watch.lost_by == 'owner died'
 
 
+def test_the_holder_thread_can_be_put_on_sched_fifo():
+    # bringup.py --realtime --rt-priority N: the orchestrator's holder thread on SCHED_FIFO
+    # (app/orchestration.py), so a kill releases the mutex without waiting for a CPU
+    from coil_deploy.ros.bond import BondServer
+    server = BondServer('node', domain=_domain())
+    try:
+        refused = server.prioritise(1)
+        tid = server.death._holder.native_id
+        if refused is None:
+            assert os.sched_getscheduler(tid) == os.SCHED_FIFO
+            assert os.sched_getparam(tid).sched_priority == 1
+        else:                               # a machine that forbids it: said, by name
+            assert 'SCHED_FIFO 1 refused' in refused
+            assert os.sched_getscheduler(tid) == os.SCHED_OTHER
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER     # this thread: untouched
+    finally:
+        server.close()
+
+
 @pytest.mark.parametrize('then', ['kill', 'exit'])
 def test_an_orderly_end_is_not_a_loss(then):
     domain = _domain()

@@ -228,6 +228,14 @@ class GraphRun:
         # the plant stops the procedure on its own when this process (orchestrator and
         # recorder) dies: it watches this bond (ros/bond.py)
         self.bond = BondServer(BOND_ORCHESTRATOR)
+        if self.realtime and self.rt_priority:
+            # this process stays on normal scheduling (below), but its death must be seen
+            # at once, and the mutex is released in its holder thread's own exit: killed
+            # with -9 beside the SCHED_FIFO graph, once not before the socket closed, 102 ms
+            # after the kill (a 133 ms stop, 2026-12-24)
+            refused = self.bond.prioritise(min(99, self.rt_priority + 1))
+            if refused:
+                print(f'warning: {refused}', file=sys.stderr, flush=True)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.monitor = Monitor(self.context, use_sim_time=not self.realtime)

@@ -128,6 +128,18 @@ class DeathMutex:
         for i in range(self.SLOTS):
             lib.pthread_mutex_unlock(self.ptr(i))
 
+    def prioritise(self, priority: int) -> str | None:
+        """The holder thread on SCHED_FIFO ``priority``. It only sleeps; but a process
+        killed with -9 releases the mutexes in the holder's own exit, which at normal
+        priority waits for a CPU behind every SCHED_FIFO thread of the machine. What the OS
+        refused, or None."""
+        try:
+            os.sched_setscheduler(self._holder.native_id, os.SCHED_FIFO,
+                                  os.sched_param(int(priority)))
+        except OSError as exc:
+            return f'bond holder thread: SCHED_FIFO {priority} refused ({exc.strerror})'
+        return None
+
     def next_slot(self) -> int:
         """The slot for the next client (the server's accept thread only)."""
         slot, self._next = self._next, (self._next + 1) % self.SLOTS
@@ -195,6 +207,13 @@ class BondServer:
                     except OSError:
                         pass                # the client left at once; nothing to watch
                 self.clients.append(conn)
+
+    def prioritise(self, priority: int) -> str | None:
+        """Realtime graphs: the death mutex's holder on SCHED_FIFO ``priority``
+        (DeathMutex.prioritise); what was refused, or None."""
+        if self.death is None:
+            return None                 # (the socket alone: it closes when the kernel does)
+        return self.death.prioritise(priority)
 
     def close(self) -> None:
         """An orderly end: every client is told (BYE) before the connection closes."""

@@ -104,20 +104,22 @@ def test_check_asks_the_death_mutex_without_waiting():
 
 
 def test_the_holder_thread_can_be_put_on_sched_fifo():
-    # bringup.py --realtime --rt-priority N: the orchestrator's holder thread on SCHED_FIFO
-    # (app/orchestration.py), so a kill releases the mutex without waiting for a CPU
+    # a realtime orchestrator puts its holder thread on SCHED_FIFO (app/orchestration.py),
+    # so a kill releases the mutex without waiting for a CPU
     from coil_deploy.ros.bond import BondServer
+    policy = os.sched_getscheduler(0)       # (a test lane may run at SCHED_IDLE)
     server = BondServer('node', domain=_domain())
     try:
-        refused = server.prioritise(1)
         tid = server.death._holder.native_id
+        assert os.sched_getscheduler(tid) == policy             # inherited, until asked
+        refused = server.prioritise(1)
         if refused is None:
             assert os.sched_getscheduler(tid) == os.SCHED_FIFO
             assert os.sched_getparam(tid).sched_priority == 1
         else:                               # a machine that forbids it: said, by name
             assert 'SCHED_FIFO 1 refused' in refused
-            assert os.sched_getscheduler(tid) == os.SCHED_OTHER
-        assert os.sched_getscheduler(0) == os.SCHED_OTHER     # this thread: untouched
+            assert os.sched_getscheduler(tid) == policy
+        assert os.sched_getscheduler(0) == policy     # this thread: untouched
     finally:
         server.close()
 

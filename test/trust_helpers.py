@@ -23,7 +23,7 @@ COMMANDS = ('/catheter/tendon_torque_cmd', '/catheter/base_velocity_cmd',
 # (republisher: once bringup.py exited 0 after a right foreign_publisher break, its
 # orchestrator 2.4 s behind the graph, not explained yet), the process-loss ones 7 of 7
 # (plant) and 6 of 7 (bringup.py: the post-kill stall); in a later session 38 of 40 in
-# 10 rounds, then 8 of 8 (README, "Fault table rows"). Not enough to gate a fresh-clone
+# 10 rounds, then 36 of 36 (README, "Fault table rows"). Not enough to gate a fresh-clone
 # CI run, so they stay opt-in. At normal priority the plant stalled or broke on its own in
 # every realtime run of these tests (2026-12-17).
 MODES = ['lockstep'] + (['realtime'] if os.environ.get('COIL_DEPLOY_REALTIME_TESTS') else [])

@@ -36,12 +36,14 @@ def test_on_it_times_stages_and_publishes(monkeypatch):
     prof.since_tick('torque')
     prof.since_tick('torque')
     prof.add('step_and_publish', 0.002)
+    prof.add('step_and_publish', 0.001)
+    prof.add('step_and_publish', 0.100)            # one stall: the max says it
     assert set(prof.samples) == {'pub /clock', 'publish', 'torque', 'step_and_publish'}
     assert len(prof.samples['torque']) == 2
     lines = prof.report()
     step = next(line for line in lines if line.startswith('profile step_and_publish'))
-    assert re.fullmatch(r'profile step_and_publish: median 2\.000 ms, p90 2\.000 ms \(n 1\)',
-                        step), step
+    assert re.fullmatch(r'profile step_and_publish: median 2\.000 ms, p90 80\.400 ms, '
+                        r'max 100\.000 ms \(n 3\)', step), step
 
 
 def test_the_realtime_report_names_the_worst_passes_in_order():

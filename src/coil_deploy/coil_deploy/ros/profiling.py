@@ -1,6 +1,7 @@
 """COIL_DEPLOY_PROFILE=1: where a node's time goes, per stage of a control tick (how long
 after the tick's samples went out each command arrived, how long each publish took),
-printed at the end of the run as 'profile <stage>: median .., p90 .. ms'. Off, every call
+printed at the end of the run as 'profile <stage>: median .., p90 .., max .. ms' (the
+max: one blocked publish is a stall of the whole loop). Off, every call
 is one attribute test. (How the README's timing tables were found.)"""
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class TickProfile:
         for stage, xs in self.samples.items():
             a = 1e3 * np.asarray(xs)
             lines.append(f'profile {stage}: median {np.median(a):.3f} ms, p90 '
-                         f'{np.percentile(a, 90):.3f} ms (n {a.size})')
+                         f'{np.percentile(a, 90):.3f} ms, max {a.max():.3f} ms (n {a.size})')
         return lines
 
 

@@ -25,27 +25,6 @@ from test_parameters_table import ros_context  # noqa: F401  (fixture)
 pytestmark = pytest.mark.graph(alone=True)      # timing: after the other lane (test/lanes.py)
 
 
-def test_realtime_topics_keep_a_short_history():
-    # contract/topics.py REALTIME_DEPTH: a writer's history is what it re-sends to a late
-    # transient-local reader and repairs to a lagging one, holding the mutex publish()
-    # waits for; realtime keeps 20 samples, lockstep the recorder's 1000 of slack
-    from types import SimpleNamespace
-    from coil_deploy.contract.topics import DEPTH, REALTIME_DEPTH
-    from coil_deploy.ros.qos import node_qos, topic_qos
-    assert REALTIME_DEPTH == 20
-    for t in TOPICS:
-        lock, real = topic_qos(t.name), topic_qos(t.name, realtime=True)
-        assert lock.depth == DEPTH[t.role], t.name
-        assert real.depth == min(DEPTH[t.role], REALTIME_DEPTH), t.name
-        # only the depth differs: reliability and durability are the role's in both modes
-        assert (real.reliability, real.durability, real.history) == \
-            (lock.reliability, lock.durability, lock.history), t.name
-        node = SimpleNamespace(realtime=True, values={})       # what a node passes
-        assert node_qos(node, t.name).depth == real.depth, t.name
-    assert topic_qos('/fbg/joint_states', realtime=True).depth == 20
-    assert topic_qos('/safety/break', realtime=True).depth == 1
-
-
 @pytest.mark.parametrize('realtime', [False, True])
 def test_recorder_qos_by_time_mode(tmp_path, ros_context, realtime):  # noqa: F811
     from coil_deploy.ros.nodes.recorder import Recorder

@@ -9,8 +9,7 @@ from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from coil_deploy.contract.topics import (BY_NAME, DEPTH, DURABLE, LATCHED, LIVELY_TOPICS,
-                                         REALTIME_DEPTH)
+from coil_deploy.contract.topics import BY_NAME, DEPTH, DURABLE, LATCHED, LIVELY_TOPICS
 
 
 def qos(role: str) -> QoSProfile:
@@ -25,11 +24,8 @@ def qos(role: str) -> QoSProfile:
 def topic_qos(name: str, realtime: bool = False, lease: float = 0.0) -> QoSProfile:
     """A topic's QoS: its role's, plus, for the watched node outputs in lockstep with
     ``lease`` > 0 (graph.liveliness_lease), an AUTOMATIC liveliness lease on both ends
-    (realtime runs use none: the leases cost latency there, topics.py). Realtime keeps
-    REALTIME_DEPTH samples, not DEPTH (topics.py says why)."""
+    (realtime runs use none: the leases cost latency there, topics.py)."""
     profile = qos(BY_NAME[name].role)
-    if realtime:
-        profile.depth = min(profile.depth, REALTIME_DEPTH)
     if lease > 0 and name in LIVELY_TOPICS and not realtime:
         profile.liveliness = LivelinessPolicy.AUTOMATIC
         profile.liveliness_lease_duration = Duration(seconds=lease)

@@ -44,6 +44,8 @@ import socket
 import threading
 import time
 
+from coil_deploy.ros.realtime import configure_thread
+
 BYE = b'B'
 HELLO = b'H'            # the server's first byte; then the client's slot, the memfd attached
 
@@ -73,9 +75,11 @@ class DeathMutex:
         self._view = (ctypes.c_char * (self.SLOT * self.SLOTS)).from_buffer(self.map)
         self._base = ctypes.addressof(self._view)       # (the view keeps it mapped)
         self._next = 0
+        # made once: check() asks a slot every 1 ms pass of the plant's realtime loop
+        self._ptrs = [ctypes.c_void_p(self._base + self.SLOT * i) for i in range(self.SLOTS)]
 
     def ptr(self, slot: int) -> ctypes.c_void_p:
-        return ctypes.c_void_p(self._base + self.SLOT * (slot % self.SLOTS))
+        return self._ptrs[slot % self.SLOTS]
 
     @classmethod
     def libc(cls):
@@ -128,17 +132,11 @@ class DeathMutex:
         for i in range(self.SLOTS):
             lib.pthread_mutex_unlock(self.ptr(i))
 
-    def prioritise(self, priority: int) -> str | None:
-        """The holder thread on SCHED_FIFO ``priority``. It only sleeps; but a process
-        killed with -9 releases the mutexes in the holder's own exit, which at normal
-        priority waits for a CPU behind every SCHED_FIFO thread of the machine. What the OS
-        refused, or None."""
-        try:
-            os.sched_setscheduler(self._holder.native_id, os.SCHED_FIFO,
-                                  os.sched_param(int(priority)))
-        except OSError as exc:
-            return f'bond holder thread: SCHED_FIFO {priority} refused ({exc.strerror})'
-        return None
+    @property
+    def holder_tid(self) -> int:
+        """The holder thread's id: a process killed with -9 releases the mutexes in that
+        thread's own exit."""
+        return self._holder.native_id
 
     def next_slot(self) -> int:
         """The slot for the next client (the server's accept thread only)."""
@@ -209,11 +207,17 @@ class BondServer:
                 self.clients.append(conn)
 
     def prioritise(self, priority: int) -> str | None:
-        """Realtime graphs: the death mutex's holder on SCHED_FIFO ``priority``
-        (DeathMutex.prioritise); what was refused, or None."""
+        """Realtime graphs: the death mutex's holder thread on SCHED_FIFO ``priority``
+        (ros/realtime.py configure_thread). It only sleeps; but a process killed with -9
+        releases the mutexes in the holder's own exit, which at normal priority waits for
+        a CPU behind every SCHED_FIFO thread of the machine. What was refused, or None."""
         if self.death is None:
             return None                 # (the socket alone: it closes when the kernel does)
-        return self.death.prioritise(priority)
+        setup = configure_thread(priority, lock=False, tid=self.death.holder_tid)
+        if setup.refused:
+            return (f'bond holder thread: SCHED_FIFO {priority} refused '
+                    f'({"; ".join(setup.refused)})')
+        return None
 
     def close(self) -> None:
         """An orderly end: every client is told (BYE) before the connection closes."""

@@ -91,8 +91,8 @@ def test_check_asks_the_death_mutex_without_waiting():
     # BondWatch.check (a realtime loop's question each pass) answers from a trylock; on a
     # slot no thread waits on it alone can see the death (EBUSY while the server lives)
     domain = _domain()
-    proc = _server(domain)
-    watch = _watch(domain)
+    proc = _server(domain, mb=300)      # its socket closes ~24 ms after the kill: the
+    watch = _watch(domain)              # mutex is first (1 MB: the socket won once in CI)
     mutex, slot = watch._death
     spare = (slot + 1) % mutex.SLOTS            # no client of this test holds it
     assert not any(watch.check() or mutex.owner_dead_now(spare) for _ in range(200))

@@ -244,7 +244,7 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
             argv += ['--rt-priority', str(run['rt_priority'])]
     bys_argv = [sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics', 'all',
                 '/rosout', '--qos', run['qos'], '--join-after', f'{join_after:.3f}',
-                '--stay', f'{stay:.3f}', '--pause', '0.3', '--repeat', '500', '--until-idle',
+                '--stay', f'{stay:.3f}', '--pause', '0.3', '--repeat', '500',
                 '--poll-graph', '1']
     bys_env = env
     if run.get('bystander_dds') == 'fast-dds-defaults':
@@ -260,6 +260,9 @@ def run_one(run: dict, out: Path, timing: Timing, rng: random.Random, run_timeou
     with open(rdir / 'bringup.out', 'w') as o, open(rdir / 'bringup.err', 'w') as e:
         proc = subprocess.Popen(argv, stdout=o, stderr=e, env=env, cwd=ROOT,
                                 start_new_session=True)
+    # joins and leaves until bringup.py has gone (--until-idle ended after 3-7 joins in a
+    # 30 s realtime run: a starved join that discovered nothing in its stay looked idle)
+    bys_argv += ['--while-pid', str(proc.pid)]
     if getattr(run_one, 'no_bystander', False):
         bys_argv = [sys.executable, '-c', 'pass']          # a stand-in that joins nothing
         record['bystander_qos'] = None

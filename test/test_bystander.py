@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -118,11 +119,45 @@ def test_a_bystander_does_not_count_its_own_rosout_writer():
         [{'/rosout': 0, SENSOR: 0}] * 3, report['visits']
 
 
+def test_a_bystander_keeps_joining_while_the_process_lives_and_stops_after():
+    """--while-pid (make soak: the graph's bringup.py): joins go on while the process
+    lives, even when they find nobody (--until-idle stopped early on a starved machine),
+    and stop once it has gone."""
+    domain = claim_domain_id()
+    began = time.monotonic()
+    watched = subprocess.Popen(['sleep', '4'])
+    try:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        proc = subprocess.run([sys.executable, '-m', 'coil_deploy.ros.bystander', '--topics',
+                               SENSOR, '--stay', '0.2', '--pause', '0.1', '--repeat', '200',
+                               '--while-pid', str(watched.pid)],
+                              capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+        ended = time.monotonic()
+    finally:
+        watched.kill()
+        watched.wait()
+        release_domain_id(domain)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    visits = report['visits']
+    # more than one join, although none found a publisher; fewer than --repeat: it stopped
+    assert 2 <= len(visits) < 200, len(visits)
+    assert all(v['publishers'] == {SENSOR: 0} for v in visits)
+    # it went on as long as `sleep 4` ran, and no join began after that (a zombie counts
+    # as gone: it is reaped only after the bystander ended, here; 0.5 s: one check late)
+    assert ended >= began + 4.0
+    assert visits[-1]['joined'] <= began + 4.5, visits[-1]['joined'] - began
+
+
 @pytest.mark.parametrize('argv, fragment', [
     (['--topics', 'fbg/joint_states'], "a topic name starts with '/'"),
     (['--topics', '/fbg/joint_states:reliable'], "QoS mode 'reliable'"),
     (['--topics', '/clock', '--stay', '-1'], '--stay = -1 must be >= 0'),
     (['--topics', '/clock', '--repeat', '0'], '--repeat = 0 must be >= 1'),
+    (['--topics', '/clock', '--while-pid', '2147483000'], '--while-pid 2147483000: no such'),
+    (['--topics', '/clock', '--while-pid', '1', '--until-idle'],
+     '--while-pid and --until-idle: give one of them'),
 ])
 def test_bystander_refuses_bad_options(argv, fragment):
     """Before it joins any domain: exit 2 and a message naming what is wrong."""

@@ -19,6 +19,14 @@ CLOCK = 'clock'
 # Depth 1000: 2 s at 500 Hz of slack for a reader (the recorder) that lags behind a
 # reliable writer; keep-last drops the oldest unacknowledged samples beyond it.
 DEPTH = {SENSOR: 1000, COMMAND: 1000, LATCHED: 1, STATUS: 1000, CLOCK: 1000}
+# Realtime: depth 20 (40 ms at 500 Hz) on both ends. Realtime readers take the newest
+# sample and the realtime recorder reads best effort, so nobody needs the slack; but a
+# writer re-sends its history to a late-joining transient-local reader and repairs a
+# lagging reliable one while it holds its mutex, and each publish() waits for that mutex.
+# With 1000, a bystander reading every topic held the plant's FBG publish up to 79.5 ms
+# and broke 4 of 6 realtime R4-A runs on sensor_stale; with 20, 6 of 6 completed (worst
+# publish 45 ms; COIL_DEPLOY_PROFILE=1, README "Bystanders and the soak", 2026-12-24).
+REALTIME_DEPTH = 20
 DURABLE = (COMMAND, LATCHED)      # transient local
 # Liveliness of node outputs (LIVELY_TOPICS), with graph.liveliness_lease > 0 (off by
 # default): their writers offer AUTOMATIC liveliness with that lease, so a reader learns

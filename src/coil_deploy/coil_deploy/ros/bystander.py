@@ -2,7 +2,8 @@
 
     python -m coil_deploy.ros.bystander --topics /fbg/joint_states /diagnostics \\
         [--qos topic|echo|default|best_available|sensor_data] [--join-after S] [--stay S] \\
-        [--repeat K --pause S [--until-idle]] [--poll-graph HZ] [--raw] [--name NAME]
+        [--repeat K --pause S [--until-idle | --while-pid PID]] [--poll-graph HZ] [--raw] \
+        [--name NAME]
 
 What `ros2 topic echo`, rqt or a Foxglove bridge do to a running graph: a new DDS
 participant appears (participant and endpoint discovery with every process of the graph),
@@ -11,7 +12,9 @@ It sleeps ``--join-after`` s before rclpy.init, so the participant is created th
 process start; it listens ``--stay`` s once subscribed, then destroys its node and shuts its
 context down (the participant's removal is discovery traffic too). ``--repeat K`` joins and
 leaves K times, each time as a new participant, ``--pause`` s apart (``--until-idle``: until
-a join finds no publisher of its topics after earlier ones did: the graph has gone).
+a join finds no publisher of its topics after earlier ones did: the graph has gone;
+``--while-pid``: while the process PID lives, e.g. the graph's bringup.py: a join on a
+starved machine may discover nothing in its stay, which ends --until-idle early).
 
 A topic may carry its own QoS as ``/topic:mode``; modes: ``topic`` its role's profile in
 contract/topics.py (reliable; transient local for node outputs: the writer re-sends its
@@ -237,6 +240,16 @@ def visit(topics, stay: float, raw: bool, poll_graph: float, name: str,
     return record
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (and is not a zombie: an exited child of another
+    process counts as gone)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except (OSError, IndexError):
+        return False
+
+
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -252,6 +265,10 @@ def parse_args(argv=None):
     ap.add_argument('--until-idle', action='store_true',
                     help='stop repeating after a join that found no publisher of its topics '
                          'once an earlier one found some (the graph has gone)')
+    ap.add_argument('--while-pid', type=int, default=None,
+                    help='keep repeating only while the process PID lives (the graph\'s '
+                         'bringup.py): joins until the graph has gone, however slow '
+                         'discovery is')
     ap.add_argument('--pause', type=float, default=0.5, help='s between joins (default 0.5)')
     ap.add_argument('--poll-graph', type=float, default=0.0,
                     help='query the ROS graph this often, Hz (rqt_graph does); 0: never')
@@ -271,6 +288,11 @@ def main(argv=None) -> int:
                 if not v >= 0]
     if args.repeat < 1:
         problems.append(f'--repeat = {args.repeat} must be >= 1')
+    if args.while_pid is not None:
+        if args.until_idle:
+            problems.append('--while-pid and --until-idle: give one of them')
+        elif not _alive(args.while_pid):
+            problems.append(f'--while-pid {args.while_pid}: no such process')
     try:
         topics = parse_topics(args.topics, args.qos)
     except ValueError as exc:
@@ -289,6 +311,8 @@ def main(argv=None) -> int:
         for i in range(args.repeat):
             if i:
                 time.sleep(args.pause)
+            if args.while_pid is not None and not _alive(args.while_pid):
+                break
             visits.append(visit(topics, args.stay, args.raw, args.poll_graph, name, tallies,
                                 types))
             seen = [any(v.get('publishers', {}).values()) for v in visits]

@@ -10,7 +10,7 @@ from typing import Any
 from rclpy.node import Node
 
 from coil_deploy.contract.topics import BY_NAME
-from coil_deploy.ros.qos import node_qos
+from coil_deploy.ros.qos import reader_qos
 
 
 def stamp_ns(msg) -> int:
@@ -86,7 +86,7 @@ def subscribe(node: Node, topic: str, callback, on_liveliness=None) -> None:
         if guard.admit(topic):
             _inner(data)
     sub = node.create_subscription(message_class(BY_NAME[topic].type), topic, callback,
-                                   node_qos(node, topic),
+                                   reader_qos(node, topic),
                                    raw=True, **kwargs)
     # activation waits until these readers have matched their writers (ros/managed.py)
     node.__dict__.setdefault('input_subscriptions', {})[topic] = sub

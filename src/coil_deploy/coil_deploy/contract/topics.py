@@ -27,6 +27,13 @@ DEPTH = {SENSOR: 1000, COMMAND: 1000, LATCHED: 1, STATUS: 1000, CLOCK: 1000}
 # and broke 4 of 6 realtime R4-A runs on sensor_stale; with 20, 6 of 6 completed (worst
 # publish 45 ms; COIL_DEPLOY_PROFILE=1, README "Bystanders and the soak", 2026-12-24).
 REALTIME_DEPTH = 20
+# REALTIME_READERS: in realtime the graph's own readers are best effort and volatile
+# (ros/qos.py reader_qos), the latched /safety/break apart; the writers stay reliable, so a
+# reliable bystander still gets every sample. A reliable reader hands no sample over while
+# an earlier one is missing: one datagram lost at a full receive buffer (394 at the
+# supervisor's socket in one realtime run, `ss -uamp`) held every later FBG sample until
+# the repair after the next 50 ms heartbeat, a 100-160 ms gap and a sensor_stale break.
+# Realtime nodes take the newest sample; a lost one is one 2 ms sample less.
 DURABLE = (COMMAND, LATCHED)      # transient local
 # Liveliness of node outputs (LIVELY_TOPICS), with graph.liveliness_lease > 0 (off by
 # default): their writers offer AUTOMATIC liveliness with that lease, so a reader learns

@@ -139,8 +139,14 @@ def test_a_bystander_keeps_joining_while_the_process_lives_and_stops_after():
         watched.wait()
         release_domain_id(domain)
     assert proc.returncode == 0, proc.stderr
-    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    lines = [json.loads(line) for line in proc.stdout.strip().splitlines()]
+    report = lines[-1]
     visits = report['visits']
+    # a report after every join (what a bystander that hangs in its teardown has said),
+    # then the final one
+    assert [len(r['visits']) for r in lines] == list(range(1, len(visits) + 1)) + \
+        [len(visits)]
+    assert [r['final'] for r in lines] == [False] * len(visits) + [True]
     # more than one join, although none found a publisher; fewer than --repeat: it stopped
     assert 2 <= len(visits) < 200, len(visits)
     assert all(v['publishers'] == {SENSOR: 0} for v in visits)

@@ -27,7 +27,8 @@ has just joined, before it has discovered the writers; the writers then refuse i
 incompatible LIVELINESS, and each logs a warning), ``sensor_data`` best effort. ``all``
 subscribes every topic of design.md.
 
-Prints one JSON line on stdout: per topic the messages received, the first and last stamp
+Prints its report as one JSON line on stdout after every join and once more at the end
+(``final``: true; read the last line): per topic the messages received, the first and last stamp
 (s; sim time in lockstep) and arrival (time.monotonic, comparable between processes of this
 machine); per join, when it joined, subscribed and left (monotonic, and time.time as the
 ROS log stamps), what it received and the stamps it saw. Exit 0; 2 for a bad option or a
@@ -307,6 +308,23 @@ def main(argv=None) -> int:
     started = _T0
     time.sleep(max(0.0, _T0 + args.join_after - time.monotonic()))   # then join: mid-run
     visits, types, interrupted = [], {}, False
+
+    def report(final: bool) -> list[str]:
+        """The report so far, as one JSON line on stdout (after every visit, and at the
+        end with ``final``: a bystander whose DDS teardown hangs, and is ended by the
+        faulthandler watchdog, has still said what it saw until then). Returns the topics
+        never resolved (a join after the graph has gone finds nothing)."""
+        unresolved = sorted({t for v in visits for t in v.get('unresolved', [])} - set(types))
+        print(json.dumps({'bystander': name, 'pid': os.getpid(),
+                          'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
+                          'started': started, 'final': final,
+                          'visits': [{k: x for k, x in v.items() if k != 'unresolved'}
+                                     for v in visits],
+                          'qos': dict(topics), 'raw': args.raw, 'interrupted': interrupted,
+                          'counts': {t: tl.count for t, tl in tallies.items()},
+                          'topics': {t: tl.as_dict() for t, tl in tallies.items()},
+                          'unresolved': unresolved}), flush=True)
+        return unresolved
     try:
         for i in range(args.repeat):
             if i:
@@ -315,20 +333,13 @@ def main(argv=None) -> int:
                 break
             visits.append(visit(topics, args.stay, args.raw, args.poll_graph, name, tallies,
                                 types))
+            report(final=False)
             seen = [any(v.get('publishers', {}).values()) for v in visits]
             if args.until_idle and not seen[-1] and any(seen):
                 break
     except KeyboardInterrupt:           # stopped from outside: the visit left; report
         interrupted = True
-    # unresolved: never found in any join (a join after the graph has gone finds nothing)
-    unresolved = sorted({t for v in visits for t in v.pop('unresolved', [])} - set(types))
-    print(json.dumps({'bystander': name, 'pid': os.getpid(),
-                      'domain_id': int(os.environ.get('ROS_DOMAIN_ID', '0')),
-                      'started': started, 'visits': visits,
-                      'qos': dict(topics), 'raw': args.raw, 'interrupted': interrupted,
-                      'counts': {t: tl.count for t, tl in tallies.items()},
-                      'topics': {t: tl.as_dict() for t, tl in tallies.items()},
-                      'unresolved': unresolved}), flush=True)
+    unresolved = report(final=True)
     if unresolved:
         print(f'bystander: no type found for {", ".join(unresolved)} (not a design.md '
               'topic and not on the graph)', file=sys.stderr)

@@ -91,11 +91,12 @@ def test_bystander_mid_run_lockstep(tmp_path):
     assert summary['messages_lost'] == {} and summary['messages_from_elsewhere'] == {}
 
 
-# Realtime: not in the suite. On this 2-core VM a realtime R4-A graph breaks on its own in
-# about half the runs even with --rt-priority 50 (sensor_stale: the FBG stream reaching the
-# supervisor stalls 100-300 ms while the plant publishes on time; traced 2026-12-19, README
-# "Realtime on this VM"), so a bystander's harm cannot be told apart in one run.
-# `make soak SOAK_REALTIME=N` runs it, N times.
+# Realtime: in `make soak` (5 R4-A runs with bystanders by default; `make soak
+# SOAK_REALTIME=N`), not in the suite: a realtime run needs the machine to itself (a test
+# lane beside it takes the CPU SCHED_FIFO nodes need), and one run tells little. Since the
+# graph's realtime readers are best effort and it has no shared-memory transport (README
+# "Bystanders and the soak", fourth session of 2026-12-24) the default soak's realtime
+# runs completed 5 of 5 with bystanders; before, 3-4 of 5.
 
 
 def test_a_bystander_does_not_count_its_own_rosout_writer():

@@ -433,7 +433,7 @@ def _writer_beside_a_peer_on_fast_dds_defaults(tmp_path, mode: str) -> tuple[dic
 
 def test_the_graph_never_touches_shared_memory_nor_leaves_loopback(tmp_path):
     """A graph process beside a peer that offers shared memory (Fast DDS's defaults):
-    every sample reaches the peer, over UDP on 127.0.0.1 only; the process maps no
+    its samples reach the peer, over UDP on 127.0.0.1 only; the process maps no
     shared-memory segment, neither its own nor the peer's port (a slow peer holding its
     port's mutex stopped the plant's publish for 333 ms: fastdds_profiles_localhost.xml).
     The control: under rmw's LOCALHOST mode the same file still pushed into the peer's
@@ -442,10 +442,12 @@ def test_the_graph_never_touches_shared_memory_nor_leaves_loopback(tmp_path):
     assert ours['range'] == 'SYSTEM_DEFAULT' and ours['matched'] == 1, ours
     assert ours['shm'] == 0, ours
     assert ours['sockets'] and all(s.startswith('0100007F:') for s in ours['sockets']), ours
-    assert received == 200
+    # the samples reached the peer (not a count: a volatile sample sent before the peer's
+    # reader has matched the writer is not its, and discovery is not symmetric)
+    assert received > 0
     before, received = _writer_beside_a_peer_on_fast_dds_defaults(tmp_path, 'rmw_localhost')
     assert before['range'] == 'LOCALHOST' and before['shm'] > 0, before
-    assert received == 200
+    assert received > 0
 
 
 def test_a_users_profiles_file_is_kept(monkeypatch, tmp_path):

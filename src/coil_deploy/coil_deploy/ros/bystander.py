@@ -2,7 +2,7 @@
 
     python -m coil_deploy.ros.bystander --topics /fbg/joint_states /diagnostics \\
         [--qos topic|echo|default|best_available|sensor_data] [--join-after S] [--stay S] \\
-        [--repeat K --pause S [--until-idle | --while-pid PID]] [--poll-graph HZ] [--raw] \
+        [--repeat K --pause S [--until-idle | --while-pid PID]] [--poll-graph HZ] [--raw] \\
         [--name NAME]
 
 What `ros2 topic echo`, rqt or a Foxglove bridge do to a running graph: a new DDS

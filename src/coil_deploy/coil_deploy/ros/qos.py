@@ -52,8 +52,14 @@ def reader_qos(node, name: str) -> QoSProfile:
     best effort and volatile on every stream but the latched safety state (topics.py
     REALTIME_READERS says why). It matches the same reliable writers: a bystander
     asking for reliable delivery still gets it."""
-    profile = node_qos(node, name)
-    if getattr(node, 'realtime', False) and BY_NAME[name].role != LATCHED:
+    return realtime_reader(node_qos(node, name), BY_NAME[name].role,
+                           getattr(node, 'realtime', False))
+
+
+def realtime_reader(profile: QoSProfile, role: str, realtime: bool) -> QoSProfile:
+    """A reader's ``profile`` made best effort and volatile in realtime, but for the
+    latched safety state (the graph's readers and the recorder's)."""
+    if realtime and role != LATCHED:
         profile.reliability = ReliabilityPolicy.BEST_EFFORT
         profile.durability = DurabilityPolicy.VOLATILE
     return profile
@@ -66,10 +72,7 @@ def recorder_qos(role: str, realtime: bool) -> QoSProfile:
     behind never holds a writer back (ros/nodes/recorder.py says what that cost)."""
     profile = qos(role)
     profile.history = HistoryPolicy.KEEP_ALL
-    if realtime and role != LATCHED:
-        profile.reliability = ReliabilityPolicy.BEST_EFFORT
-        profile.durability = DurabilityPolicy.VOLATILE
-    return profile
+    return realtime_reader(profile, role, realtime)
 
 
 # Fast DDS 2.x (the Jazzy wheels and packages) reads its default XML profiles from here

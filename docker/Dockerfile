@@ -106,13 +106,15 @@ ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 USER ${USER_NAME}
 WORKDIR /ws
 # Smoke test of the image and the caches: the ament index finds the package, the plant
-# kernel compiles (else it falls back to pure Python: correct, only slower), matplotlib
+# kernel and the compiled control tick compile (else the run falls back to pure Python:
+# correct, only slower; the tick's pyfloat.h covers this image's CPython 3.12), matplotlib
 # builds its font cache, and a 0.2 s in-process run of the default scenario completes.
 RUN /ws/entrypoint.sh bash -c ' \
         set -e; \
         test "$(ros2 pkg prefix coil_deploy)" = /ws/install/coil_deploy; \
         ros2 pkg executables coil_deploy | grep -q "coil_deploy start_plant"; \
         python3 -c "from coil_deploy.core.plant import kernel; assert kernel.load(), kernel.why_not"; \
+        python3 -c "from coil_deploy.core.loop import compiled as c; assert c.load(), c.why_not"; \
         python3 -c "import matplotlib.pyplot"; \
         printf "/**:\n  ros__parameters:\n    scenario:\n      duration: 0.2\n" \
             > /tmp/smoke.yaml; \

@@ -329,3 +329,22 @@ def test_centre_line_fit_is_numpys_least_squares_in_plain_floats(region):
     with pytest.raises(AssertionError):        # the comparison can fail: a degree lower
         np.testing.assert_allclose(least_squares_polynomial(xs, ys, 3).coef[:4],
                                    ref.coef[:4], rtol=0, atol=1e-12)
+
+
+def test_feasible_region_keeps_one_region_per_model(model):
+    """feasible_region: the same object for an equal model (and cuts), numbers bitwise a
+    fresh FeasibleRegion's; another model, other cuts or a -0.0 for 0.0 is another."""
+    import pickle
+    from coil_deploy.core.control.constraints import feasible_region
+    a = feasible_region(model, 200)
+    assert feasible_region(dataclasses.replace(model), 200) is a
+    fresh = FeasibleRegion(model, 200)
+    assert pickle.dumps((a._coef, a._wall_edges, a.centre.coef.tolist(),
+                         a._cat0_x.tolist(), a._cat0_y.tolist())) == \
+        pickle.dumps((fresh._coef, fresh._wall_edges, fresh.centre.coef.tolist(),
+                      fresh._cat0_x.tolist(), fresh._cat0_y.tolist()))
+    assert feasible_region(model, 100) is not a
+    other = dataclasses.replace(model, k_e=model.k_e * 1.5)
+    assert feasible_region(other, 200) is not a
+    if model.y0 == 0.0:
+        assert feasible_region(dataclasses.replace(model, y0=-0.0), 200) is not a

@@ -14,38 +14,15 @@ from __future__ import annotations
 
 import dataclasses
 import pickle
-from pathlib import Path
 
 import pytest
 
 from coil_deploy.bag.writer import TYPESTORE, SimulationSink
 from coil_deploy.contract.topics import BY_NAME
-from coil_deploy.core.growth.source import growth_profiles, profile_for_node
 from coil_deploy.core.loop import fused, simulation
-from coil_deploy.core.params.table import load_scenario, scenario_for_node
+from coil_deploy.core.params.table import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / 'config'
-ALL = '/**:\n  ros__parameters:\n'
-
-# name: (scenario file, overlay); short runs that still reach every path named
-CASES = {
-    'r4a_growth_base_noise': ('r4a_deployment.yaml', ALL +
-                              '    scenario: {duration: 6.0}\n'
-                              '    operator: {injection_start: 1.0, injection_stop: 4.0}\n'
-                              '    base: {start_time: 1.0}\n'
-                              '    sensors: {fbg_noise: 0.0005, fluoro_noise: 0.00001, '
-                              'seed: 7}\n'),
-    'r4a_fbg_dropout': ('r4a_deployment.yaml', ALL +
-                        '    scenario: {duration: 3.0}\n'
-                        '    faults: {fbg_dropout_start: 1.0, fbg_dropout_duration: 0.05}\n'),
-    'r3a': ('r3a_force_regulation.yaml', ALL + '    scenario: {duration: 2.0}\n'),
-    'r3b_break': ('r3b_thesis_ch3_literal.yaml', ''),
-    'r4c_geometric': ('r4c_geometric_growth.yaml', ALL + '    scenario: {duration: 2.0}\n'),
-    'r4c_mismatch': ('r4c_mismatch_plant_cylinder.yaml',
-                     ALL + '    scenario: {duration: 2.0}\n'),
-}
-
+from loop_cases import CASES, CONFIG, load, profiles
 
 class MemoryBag:
     """The BagWriter calls SimulationSink makes, kept in memory: (topic, log ns, bytes)."""
@@ -58,22 +35,6 @@ class MemoryBag:
 
     def write_msg(self, topic: str, log_ns: int, msg) -> None:
         self.write(topic, log_ns, bytes(TYPESTORE.serialize_cdr(msg, BY_NAME[topic].type)))
-
-
-def load(tmp_path, name):
-    base, overlay = CASES[name]
-    files = [CONFIG / base]
-    if overlay:
-        files.append(tmp_path / f'{name}.yaml')
-        files[-1].write_text(overlay)
-    return load_scenario(files)
-
-
-def profiles(scenario):
-    """The growth profiles as app/simulate.py passes them (estimator, plant, base)."""
-    estimator, plant = growth_profiles(scenario)
-    base = profile_for_node(scenario_for_node(scenario, 'base_controller'), 'base_controller')
-    return estimator, plant, base
 
 
 def record(scenario, loop) -> dict:
@@ -120,10 +81,11 @@ def test_fused_loop_equals_the_reference_scheduler(tmp_path, name):
 
 
 def test_fused_loop_equals_the_reference_without_a_sink(tmp_path):
-    """The study path (no messages): the same trace and outcome."""
+    """The study path (no messages): the same trace and outcome (the fused Python loop;
+    its compiled ticks against it: test_compiled_loop.py)."""
     scenario = load(tmp_path, 'r4a_growth_base_noise')
     a = simulation.run(scenario, reference=True)
-    b = simulation.run(scenario)
+    b = simulation.run(scenario, compiled_tick=False)
     assert pickle.dumps(a.trace, protocol=4) == pickle.dumps(b.trace, protocol=4)
     assert (a.completed, a.break_time, a.break_reason, a.ticks) == \
         (b.completed, b.break_time, b.break_reason, b.ticks)

@@ -828,6 +828,7 @@ def test_image_smoke_test_runs_here(dockerfile, workspace, tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert list((Path(env['XDG_CACHE_HOME']) / 'coil_deploy').glob('plant_kernel_*.so'))
+    assert list((Path(env['XDG_CACHE_HOME']) / 'coil_deploy').glob('tick_kernel_*.so'))
 
 
 def test_image_default_command_runs_here(dockerfile, workspace, tmp_path):

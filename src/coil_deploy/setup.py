@@ -22,6 +22,7 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test']),
     package_data={'coil_deploy.core.plant': ['plant_kernel.c'],
+                  'coil_deploy.core.loop': ['tick_kernel.c', 'tick_state.h', 'pyfloat.h'],
                   'coil_deploy.ros': ['fastdds_profiles.xml',
                                       'fastdds_profiles_localhost.xml']},
     data_files=[

@@ -557,14 +557,16 @@ def _load(files: Mapping[str, Mapping[str, Any]]):
 
 
 @functools.lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """sha256 (16 hex) of the package's source (.py, .c): which code computed a sample. The
-    sample key hashes only the parameters, so a resume after a code change would otherwise
-    mix results of two versions without a word."""
+    """sha256 (16 hex) of the package's source (.py, .c, .h): which code computed a sample.
+    The sample key hashes only the parameters, so a resume after a code change would
+    otherwise mix results of two versions without a word. Once per process (8 ms: a
+    tenth of a compiled sample): the code a process runs is the code it imported."""
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     for path in sorted(root.rglob('*')):
-        if path.suffix in ('.py', '.c') and '__pycache__' not in path.parts:
+        if path.suffix in ('.py', '.c', '.h') and '__pycache__' not in path.parts:
             digest.update(str(path.relative_to(root)).encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

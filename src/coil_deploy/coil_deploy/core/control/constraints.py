@@ -10,7 +10,9 @@ w; Delta_w: how far the base must move so that the centre line contains x* (Eqs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pickle
 from typing import NamedTuple
 
 import numpy as np
@@ -127,6 +129,27 @@ class FeasibleRegion:
 
     def in_wall(self, x: float, y: float) -> bool:
         return in_convex(self._wall_edges, x, y)
+
+
+REGIONS_KEPT = 8        # FeasibleRegions kept by feasible_region
+_regions: dict[bytes, FeasibleRegion] = {}
+
+
+def feasible_region(model: Model, cuts: int = 200) -> FeasibleRegion:
+    """FeasibleRegion(model, cuts), kept for the models of recent calls. It is a pure
+    function of them and holds no state but a cache of pure results, so one object serves
+    every caller with the same model: the in-process run builds two per run (base
+    controller, supervisor) and a study thousands with the same controller models, at
+    17 ms each (the centre-line fit's 200 cuts). Keyed by the pickled model, so -0.0 and
+    0.0 are different models."""
+    key = pickle.dumps((dataclasses.astuple(model), cuts), protocol=4)
+    region = _regions.get(key)
+    if region is None:
+        region = FeasibleRegion(model, cuts)
+        if len(_regions) >= REGIONS_KEPT:
+            del _regions[next(iter(_regions))]          # the oldest
+        _regions[key] = region
+    return region
 
 
 def polygon_points(poly) -> list[tuple[float, float]]:

@@ -76,8 +76,11 @@ class CoilGrowth:
 
 
 def constant_ratio(value: float) -> Callable[[float], float]:
-    """sin(phi) independent of the injected length (Table 4-1)."""
-    return lambda s: value
+    """sin(phi) independent of the injected length (Table 4-1); ``.constant`` holds it
+    (the compiled tick of core/loop/compiled.py integrates only this case)."""
+    ratio = lambda s: value     # noqa: E731
+    ratio.constant = value
+    return ratio
 
 
 def growth_from_values(values: Mapping[str, Any],

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Any, Callable
 
 from coil_deploy.core.loop.nodes import NodeSet, Outcome, Sink, Trace
@@ -44,9 +45,29 @@ def shared_schedule(nodes: NodeSet) -> bool:
     return all(s.schedule == nodes.schedule for s in steps)
 
 
+@dataclass
+class LoopState:
+    """The loop's locals at the top of a control tick: where a run handed over by the
+    compiled tick (compiled.py) goes on."""
+
+    trace: Trace
+    published_now: list                     # what the plant published since tick k - P
+    fbg_samples: dict                       # stamp tick -> values
+    fluoro_samples: dict
+    bends: Any                              # the newest FBG sample (None: none yet)
+    f_e: float
+    tip: tuple
+    published: dict                         # the outputs of k - P
+    prev_broken: bool
+    prev_sensed: bool
+    t0: float                               # perf_counter at the run's start
+
+
 def run_nodes(nodes: NodeSet, sink: Sink | None = None,
-              progress: Callable[[float], None] | None = None) -> Outcome:
-    """simulation.run_nodes, fused: the same outcome and messages, bit for bit."""
+              progress: Callable[[float], None] | None = None,
+              state: LoopState | None = None) -> Outcome:
+    """simulation.run_nodes, fused: the same outcome and messages, bit for bit.
+    ``state``: go on from there (the nodes hold the state of that tick)."""
     plant, sup = nodes.plant, nodes.supervisor
     op_step, growth_step, joint_step, base_step, sup_step, plant_step = (
         nodes.operator_step, nodes.growth_step, nodes.joint_step, nodes.base_step,
@@ -55,7 +76,14 @@ def run_nodes(nodes: NodeSet, sink: Sink | None = None,
     fbg_tick, fluoro_tick = sched.fbg_tick, sched.fluoro_tick
     P, h = nodes.period, nodes.h
     emit = sink.emit if sink is not None else None
-    trace = Trace()
+    if state is None:
+        state = LoopState(trace=Trace(), published_now=[], fbg_samples={}, fluoro_samples={},
+                          bends=None, f_e=0.0, tip=NAN2, published={}, prev_broken=False,
+                          prev_sensed=False, t0=time.perf_counter())
+        if emit:
+            emit(BREAK, 0, False)
+        state.published_now = plant_step.publish()
+    trace = state.trace
     tr_t, tr_fe, tr_fest, tr_w, tr_wdot, tr_dw, tr_tip, tr_target, tr_bends, tr_bt, \
         tr_tc = (trace.t.append, trace.f_e.append, trace.f_est.append, trace.w.append,
                  trace.wdot.append, trace.delta_w.append, trace.tip.append,
@@ -63,17 +91,13 @@ def run_nodes(nodes: NodeSet, sink: Sink | None = None,
                  trace.t_c.append)
     growth_state = plant.growth.state
     sample = sup_step.sample
-    fbg_samples: dict[int, Any] = {}          # stamp tick -> values, as the reference's
-    fluoro_samples: dict[int, Any] = {}
-    bends = None                              # the newest FBG sample
-    f_e, tip = 0.0, NAN2
-    published: dict[str, Any] = {}            # the outputs of k - P
-    prev_broken = False
-    prev_sensed = False                       # the nodes had both sensors at k - P
-    t0 = time.perf_counter()
-    if emit:
-        emit(BREAK, 0, False)
-    published_now = plant_step.publish()
+    fbg_samples, fluoro_samples = state.fbg_samples, state.fluoro_samples
+    bends, f_e, tip = state.bends, state.f_e, state.tip
+    published = state.published             # the outputs of k - P
+    prev_broken = state.prev_broken
+    prev_sensed = state.prev_sensed         # the nodes had both sensors at k - P
+    t0 = state.t0
+    published_now = state.published_now
     while True:
         # What the plant published since the last control tick (as simulation.py)
         for k_pub, topic, stamp, payload in published_now:

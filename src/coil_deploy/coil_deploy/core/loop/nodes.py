@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
 from coil_deploy.core.control.base import base_controller_from_values
-from coil_deploy.core.control.constraints import FeasibleRegion
+from coil_deploy.core.control.constraints import feasible_region
 from coil_deploy.core.control.joint import JointController
 from coil_deploy.core.growth.rate import CoilGrowth, InjectionSchedule, growth_from_values
 from coil_deploy.core.growth.source import max_growth_rate
@@ -85,14 +85,14 @@ class NodeSet:
         self.schedule_op = InjectionSchedule.from_values(views['operator_console'])
         self.joint = JointController(self.models['joint_controller'], pj.force.target)
         bv = views['base_controller']
-        self.region_base = FeasibleRegion(self.models['base_controller'],
+        self.region_base = feasible_region(self.models['base_controller'],
                                           pb.base.centre_line_cuts)
         # beta* from the base controller's own view of the growth (as its node does)
         max_rate = max_growth_rate(bv, base_profile or growth_profile)
         self.base = base_controller_from_values(bv, self.models['base_controller'],
                                                 self.region_base, max_rate)
         sv = views['safety_supervisor']
-        self.region_sup = FeasibleRegion(self.models['safety_supervisor'],
+        self.region_sup = feasible_region(self.models['safety_supervisor'],
                                          ps.base.centre_line_cuts)
         self.supervisor = supervisor_from_values(sv, self.models['safety_supervisor'],
                                                  self.region_sup)

@@ -18,7 +18,7 @@ import math
 import time
 from typing import Any, Callable
 
-from coil_deploy.core.loop import fused
+from coil_deploy.core.loop import compiled, fused
 from coil_deploy.core.loop.nodes import NodeSet, Outcome, Sink, Trace
 from coil_deploy.core.loop.steps import (BREAK, CONTACT_FORCE, DELTA_W, DIAGNOSTICS, FBG,
                                          FLUORO, FORCE_ESTIMATE, GROWTH, INJECTION,
@@ -34,16 +34,20 @@ def run(scenario: Scenario, sink: Sink | None = None,
         growth_profile: Callable[[float], float] | None = None,
         plant_profile: Callable[[float], float] | None = None,
         base_profile: Callable[[float], float] | None = None,
-        reference: bool = False) -> Outcome:
+        reference: bool = False, compiled_tick: bool = True) -> Outcome:
     """Run the scenario to its end (or a break plus ``sim.post_break_duration``).
 
     The profiles are sin(phi)(s) of geometric growth for the estimator, the plant and the
     base controller (each node's own view; None: constant growth). The loop is the fused
     one of core/loop/fused.py (bitwise the same, faster); ``reference``: this module's
-    generic scheduler, which it is tested against."""
+    generic scheduler, which it is tested against. Without a sink the ticks are
+    compiled where compiled.unsupported allows (bitwise the same again; ``compiled_tick``
+    False: the fused Python loop)."""
     nodes = NodeSet(scenario, growth_profile, plant_profile, base_profile)
     if reference or not fused.shared_schedule(nodes):
         return run_nodes(nodes, sink, progress)
+    if sink is None and compiled_tick and compiled.unsupported(nodes) is None:
+        return compiled.run_nodes(nodes, progress)
     return fused.run_nodes(nodes, sink, progress)
 
 

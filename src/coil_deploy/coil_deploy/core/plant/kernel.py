@@ -28,6 +28,28 @@ def _cache_dir() -> Path:
     return Path(base) / 'coil_deploy'
 
 
+def build(name: str, sources: list[Path], headers: list[Path] = ()) -> ctypes.CDLL:
+    """Compile ``sources`` (with the ``headers`` they include, from their folders) into
+    one shared library in the cache, keyed by the hash of every file and the flags, and
+    load it. Raises OSError (no compiler: FileNotFoundError) or SubprocessError."""
+    cc = shutil.which(os.environ.get('CC', 'cc')) or shutil.which('gcc')
+    digest = hashlib.sha256(' '.join(_FLAGS).encode())
+    for path in [*sources, *headers]:
+        digest.update(path.name.encode() + b'\0' + path.read_bytes())
+    target = _cache_dir() / f'{name}_{digest.hexdigest()[:16]}.so'
+    if not target.exists():
+        if cc is None:
+            raise FileNotFoundError('no C compiler')
+        target.parent.mkdir(parents=True, exist_ok=True)
+        includes = [f'-I{d}' for d in sorted({str(h.parent) for h in headers})]
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            out = Path(tmp) / target.name
+            subprocess.run([cc, *_FLAGS, *includes, '-o', str(out), *map(str, sources),
+                            '-lm'], check=True, capture_output=True, timeout=120)
+            os.replace(out, target)          # atomic: parallel nodes may race here
+    return ctypes.CDLL(str(target))
+
+
 def load():
     """The kernel's ctypes function, or None (see ``why_not``)."""
     global _lib, _tried, why_not
@@ -37,22 +59,11 @@ def load():
     if os.environ.get('COIL_DEPLOY_KERNEL', '').lower() == 'python':
         why_not = 'COIL_DEPLOY_KERNEL=python'
         return None
-    cc = shutil.which(os.environ.get('CC', 'cc')) or shutil.which('gcc')
-    source = _SOURCE.read_bytes()
-    tag = hashlib.sha256(source + ' '.join(_FLAGS).encode()).hexdigest()[:16]
-    target = _cache_dir() / f'plant_kernel_{tag}.so'
     try:
-        if not target.exists():
-            if cc is None:
-                why_not = 'no C compiler'
-                return None
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-                out = Path(tmp) / target.name
-                subprocess.run([cc, *_FLAGS, '-o', str(out), str(_SOURCE), '-lm'], check=True,
-                               capture_output=True, timeout=120)
-                os.replace(out, target)          # atomic: parallel nodes may race here
-        lib = ctypes.CDLL(str(target))
+        lib = build('plant_kernel', [_SOURCE])
+    except FileNotFoundError as exc:
+        why_not = str(exc) if 'compiler' in str(exc) else f'build failed: {exc}'
+        return None
     except (OSError, subprocess.SubprocessError) as exc:
         why_not = f'build failed: {exc}'
         return None

@@ -37,10 +37,10 @@ def _study_doc() -> dict:
 
 def _warm(client, study) -> None:
     """One short sample in every worker: imports and first-run caches before the clock."""
-    from coil_deploy.app.study import _scenario_yaml, build_samples, run_sample
+    from coil_deploy.app.study import build_samples, run_sample
     files = {n: dict(v) for n, v in build_samples(study)[0].files.items()}
     files['/**']['scenario.duration'] = 0.2
-    task = {'key': 'warm', 'scenario_yaml': _scenario_yaml(files), 'trace_points': 0,
+    task = {'key': 'warm', 'files': files, 'trace_points': 0,
             'bag_dir': None}
     for rec in client.run(run_sample, task).values():
         if rec['status'] != 'ok':
@@ -69,7 +69,7 @@ def samples_per_s(workers: int) -> tuple[float, dict]:
     return SAMPLES / wall, stats
 
 
-def bench_study(repeats: int = 2) -> dict:
+def bench_study(repeats: int = 5) -> dict:
     """Best of ``repeats`` for each worker count, interleaved (1, 2, 1, 2) so that load from
     other processes on the machine hits both alike."""
     best = {1: (0.0, None), 2: (0.0, None)}

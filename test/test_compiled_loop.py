@@ -155,6 +155,32 @@ def test_the_fused_loop_cases_are_bitwise_the_same(tmp_path, name):
     assert got['progress'], 'no progress was reported'
 
 
+# Paths the reference scenarios do not take: sensor latency (the plant's queues of taken
+# samples), sensors slower than the control rate (held samples: the storage watch's "same
+# sample" path), another control period, a plant mismatch, the base controller off.
+ALL_NODES = '/**:\n  ros__parameters:\n'
+VARIANTS = {
+    'latency': ALL_NODES + '    scenario: {duration: 8.0}\n'
+                           '    sensors: {fbg_latency: 0.005, fluoro_latency: 0.003, '
+                           'fbg_noise: 0.0003, seed: 3}\n',
+    'slow_sensors': ALL_NODES + '    scenario: {duration: 8.0}\n'
+                                '    sensors: {fbg_rate: 250.0, fluoro_rate: 100.0}\n',
+    'control_200hz': ALL_NODES + '    scenario: {duration: 8.0}\n    control: {rate: 200.0}\n',
+    'mismatch_base_off': ALL_NODES + '    scenario: {duration: 8.0}\n'
+                                     '    base: {enabled: false}\n'
+                                     'plant_simulator:\n  ros__parameters:\n'
+                                     '    model: {wall_stiffness: 8.1, coil_stiffness: 6.6}\n',
+}
+
+
+@pytest.mark.parametrize('name', list(VARIANTS))
+def test_schedule_and_model_variants_are_bitwise_the_same(tmp_path, name):
+    scenario = scenario_file(tmp_path, 'r4a_deployment.yaml', VARIANTS[name])
+    want, got = run_both(scenario, progress=True)
+    assert not differences(want, got), differences(want, got)
+    assert got['rows'] > 100
+
+
 def test_a_break_hands_the_run_to_the_python_loop_at_its_tick(tmp_path):
     """R3-B breaks (target unreachable): the kernel hands over at the break tick, and the
     Python loop's outcome is the one of a run that never compiled a tick."""

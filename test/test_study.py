@@ -219,3 +219,105 @@ def test_sample_progress_says_done_failed_remaining_rate_and_time_left():
     progress.update(False)
     last = pipe.getvalue().splitlines()[-1]
     assert last.startswith('samples: 3 done, 1 failed, 0 remaining | ') and last.endswith('ETA 0 s')
+
+
+def test_batch_size_fills_the_target_and_leaves_work_for_every_thread():
+    assert st.batch_size([], 100, 2) == 1                      # no sample time known yet
+    assert st.batch_size([0.02], 1000, 2) == int(st.TASK_TARGET_S / 0.02)
+    assert st.batch_size([0.001] * 5, 1000, 1) == st.MAX_BATCH
+    assert st.batch_size([0.02], 9, 2) == 4                     # the end: left / threads
+    assert st.batch_size([0.02], 1, 2) == 1
+    assert st.batch_size([5.0], 1000, 2) == 1                   # long samples: one a task
+
+
+def poison_sample(key: str):
+    """A Dask worker plugin: the worker dies (os._exit) when it runs the sample ``key``,
+    on every worker, restarted ones too."""
+    from distributed import WorkerPlugin
+
+    class PoisonSample(WorkerPlugin):
+        name = 'poison-sample'
+
+        def setup(self, worker) -> None:
+            setup_poison(key)
+
+    return PoisonSample()
+
+
+def setup_poison(key: str) -> None:
+
+    from coil_deploy.app import study
+    original = study.run_sample
+
+    def run_sample(task):
+        if task['key'] == key:
+            os._exit(3)
+        return original(task)
+
+    study.run_sample = run_sample
+
+
+def test_a_worker_lost_in_a_batch_costs_only_the_sample_that_killed_it(tmp_path):
+    """Samples run several to a Dask task; a worker that dies takes its task with it. The
+    task's samples then run again one per task, so only the one that kills a worker is
+    recorded as failed (KilledWorker), the other 7 complete."""
+    import cloudpickle
+    import dask
+    from dask.distributed import Client
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    doc = lhs_study()
+    del doc['factors']['fbg_noise']
+    study = st.load_study(write(tmp_path, doc))
+    samples = st.build_samples(study)
+    poison = samples[5].key          # in the second batch of 3 (after one sample a thread)
+    with dask.config.set({'distributed.scheduler.allowed-failures': 0}):
+        cluster = st.local_cluster(2)
+        client = Client(cluster)
+        try:
+            client.register_plugin(poison_sample(poison))
+            stats = st.run_study(study, tmp_path / 'out', client=client, figures=False,
+                                 stream=io.StringIO())
+        finally:
+            client.close()
+            cluster.close()
+    frame = pd.read_parquet(tmp_path / 'out' / 'results.parquet')
+    failed = frame[frame['status'] != 'ok']
+    assert list(failed['key']) == [poison], failed[['key', 'error']]
+    assert 'KilledWorker' in failed['error'].iloc[0]
+    assert (frame['status'] == 'ok').sum() == 7 and stats['failed'] == 1
+    assert stats.get('resubmitted', 0) >= 2, stats      # it was lost in a batch, rerun alone
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_an_interrupted_study_keeps_every_finished_sample_and_resumes(tmp_path, sig):
+    """Ctrl-C (SIGINT) or a batch system's SIGTERM while samples run: exit 130, every
+    finished sample on disk and in results.parquet, and a rerun runs only the rest."""
+    import signal
+    import time
+    doc = lhs_study()
+    del doc['factors']['fbg_noise']
+    doc['samples'] = 64
+    doc['set'] = {'/**': {'scenario.duration': 6.0}}
+    path = write(tmp_path, doc)
+    out = tmp_path / 'out'
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    argv = [sys.executable, '-m', 'coil_deploy.study', str(path), '--out', str(out),
+            '--workers', '2', '--no-figures']
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while not list((out / 'samples').glob('*.json')) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=120)
+    finished = sorted((out / 'samples').glob('*.json'))
+    assert proc.returncode == 130, err[-2000:]
+    assert 0 < len(finished) < 64, f'{len(finished)} samples finished before the signal'
+    assert not list((out / 'samples').glob('*.tmp'))
+    frame = pd.read_parquet(out / 'results.parquet')
+    assert len(frame) == len(finished) and (frame['status'] == 'ok').all()
+    rerun = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert f'{len(finished)} already in' in rerun.stderr and \
+        f'{64 - len(finished)} to run' in rerun.stderr, rerun.stderr
+    assert len(pd.read_parquet(out / 'results.parquet')) == 64

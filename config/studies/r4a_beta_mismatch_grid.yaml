@@ -1,7 +1,8 @@
 # Study: base gain beta x plant stiffness mismatch (k_e, k_c) on R4-A (issue 14).
 # The controllers, the estimator and the supervisor keep the nominal model (k_e = 9 N/m,
 # k_c = 6 N/m); only the plant_simulator view is scaled, so this is a "patient is not the
-# model" grid. 3 x 3 x 3 = 27 runs of 25 s (about 0.6 s each): about 10 s on 2 cores.
+# model" grid. 3 x 3 x 3 = 27 runs of 25 s (about 0.1 s each): 5 s on 2 cores, most of it
+# the local cluster's start (measured 2026-12-24).
 # Run: make study STUDY=config/studies/r4a_beta_mismatch_grid.yaml
 name: r4a_beta_mismatch_grid
 description: beta_scale x plant k_e x plant k_c on R4-A, controller nominal

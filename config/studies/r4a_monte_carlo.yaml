@@ -1,6 +1,6 @@
 # Study: Monte-Carlo (Sobol/Saltelli design) over the plant's k_e and k_c, the FBG noise and
 # the FBG latency on R4-A (issue 14). Controllers keep the nominal model. Saltelli design:
-# samples x (4 + 2) = 32 x 6 = 192 runs of 25 s, about 2 min on 2 idle cores. Raise samples
+# samples x (4 + 2) = 32 x 6 = 192 runs of 25 s, 14 s on 2 idle cores (2026-12-24). Raise samples
 # to 128 or more for tight Sobol indices (the bars in sensitivity.png show the 95 % spread);
 # the first 32 base samples stay the same, so a rerun into the same --out runs only the new.
 # Breaks are findings of the study (e.g. latency near 10 ms), not errors of it.

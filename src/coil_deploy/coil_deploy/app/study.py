@@ -30,7 +30,6 @@ import platform
 import signal
 import socket
 import sys
-import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -45,8 +44,8 @@ from coil_deploy.contract.exit_codes import (EXIT_COMPLETED, EXIT_FAILURE, EXIT_
                                              EXIT_INVALID)
 from coil_deploy.core.params.views import params as view_of
 from coil_deploy.core.params.table import (NODE_NAMES, SPEC_BY_NAME, ScenarioError, coerce,
-                                           load_scenario, read_parameter_files,
-                                           scenario_for_node)
+                                           read_parameter_files, scenario_for_node,
+                                           scenario_from_files)
 
 SHARED = '/**'
 DESIGNS = ('grid', 'lhs', 'sobol', 'random')
@@ -539,18 +538,10 @@ def build_samples(study: Study) -> list[Sample]:
     return out
 
 
-def _scenario_yaml(files: Mapping[str, Mapping[str, Any]]) -> str:
-    """One ROS 2 parameter file holding the whole layered parameter set (dotted names)."""
-    return yaml.safe_dump({node: {'ros__parameters': dict(vals)}
-                           for node, vals in files.items()}, sort_keys=True)
-
-
-def _load(files: Mapping[str, Mapping[str, Any]]):
-    """load_scenario on a parameter set (through a file: the same layering and checks)."""
-    with tempfile.TemporaryDirectory(prefix='coil_study_') as tmp:
-        path = Path(tmp) / 'scenario.yaml'
-        path.write_text(_scenario_yaml(files))
-        return load_scenario([path])
+def _load(files: Mapping[str, Mapping[str, Any]], source: str = 'study sample'):
+    """load_scenario on a parameter set (the same layering and checks, without the YAML
+    round trip: 25 ms a sample, a quarter of a compiled 25 s run)."""
+    return scenario_from_files({node: dict(vals) for node, vals in files.items()}, (source,))
 
 
 # -- one sample (runs on a Dask worker) ------------------------------------------------------------
@@ -576,7 +567,8 @@ def code_fingerprint() -> str:
 def run_sample(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one sample in this process; return its record (never raises on a bad sample).
 
-    ``task``: key, index, scenario_yaml, trace_points, bag_dir (None: no bag)."""
+    ``task``: key, files (the sample's parameter set: Sample.files), trace_points,
+    bag_dir (None: no bag)."""
     record: dict[str, Any] = {'key': task['key'], 'status': 'ok', 'error': None,
                               'error_type': None, 'host': socket.gethostname(),
                               'pid': os.getpid(), 'code': code_fingerprint()}
@@ -597,10 +589,7 @@ def _simulate(task: Mapping[str, Any]) -> dict[str, Any]:
     from coil_deploy.analysis.metrics import summarise
     from coil_deploy.core.growth.source import growth_profiles, profile_for_node
     from coil_deploy.core.loop.simulation import run
-    with tempfile.TemporaryDirectory(prefix='coil_sample_') as tmp:
-        path = Path(tmp) / 'scenario.yaml'
-        path.write_text(task['scenario_yaml'])
-        scenario = load_scenario([path])
+    scenario = _load(task['files'], f"study sample {task['key']}")
     v = scenario.values
     p = view_of(v)
     estimator_profile, plant_profile = growth_profiles(scenario)
@@ -715,7 +704,8 @@ def run_study(study: Study, out: Path, scheduler: str | None = None,
             engine = _engine(client, scheduler)
             print(f"engine: {engine['scheduler']} ({engine['workers']} workers)", file=stream,
                   flush=True)
-            _execute(client, study, out, todo, stream, stats)
+            _execute(client, study, out, todo, stream, stats,
+                     threads=max(1, engine.get('threads') or engine.get('workers') or 1))
     except KeyboardInterrupt:
         stats['interrupted'] = True
         print('\ninterrupted: every finished sample is in ' f'{sample_dir}/', file=stream)
@@ -736,35 +726,121 @@ def run_study(study: Study, out: Path, scheduler: str | None = None,
     return stats
 
 
+TASK_TARGET_S = 0.25       # a Dask task's wall time _execute aims at (samples per task)
+MAX_BATCH = 32             # samples per task at most
+IN_FLIGHT_PER_THREAD = 2   # tasks queued per worker thread (one running, one waiting)
+LOST_RETRIES = 2           # reruns, one per task, of a sample whose task was lost
+
+
+def run_samples(tasks: Sequence[Mapping[str, Any]]) -> list[tuple[dict[str, Any], str]]:
+    """run_sample for each task in turn, on one worker (one Dask task of several samples:
+    Dask's cost per task, some ms of scheduler, client and worker time, is then paid once
+    for all of them). Each record comes back with its JSON text, encoded here: the client,
+    which writes the records, then has no per-sample work but the write (encoding was 2
+    ms a record there, a tenth of a short compiled sample, on the cores the workers use)."""
+    out = []
+    for task in tasks:
+        rec = run_sample(task)
+        head = {k: rec.get(k) for k in ('key', 'status', 'sample_wall_time')}
+        out.append((head, json.dumps(rec, default=_jsonable)))
+    return out
+
+
+def batch_size(sample_times: Sequence[float], left: int, threads: int) -> int:
+    """Samples for the next task: as many as fill TASK_TARGET_S at the mean sample time
+    seen so far (one while none is known), and never so many that a thread would be left
+    without work at the end (at most left / (2 threads))."""
+    if not sample_times:
+        return 1
+    mean = sum(sample_times) / len(sample_times)
+    fill = int(TASK_TARGET_S / mean) if mean > 0.0 else MAX_BATCH
+    return max(1, min(fill, MAX_BATCH, left // max(1, threads)))
+
+
 def _execute(client, study: Study, out: Path, todo: Sequence[Sample], stream,
-             stats: dict) -> None:
-    """Submit ``todo``; write each record as it arrives; count into ``stats`` (in place, so
-    the counts survive an interrupt)."""
+             stats: dict, threads: int = 1) -> None:
+    """Run ``todo``; write each record as it arrives; count into ``stats`` (in place, so
+    the counts survive an interrupt).
+
+    A few tasks per worker thread are in flight at a time; each takes as many samples as
+    fill TASK_TARGET_S (batch_size, from the samples' own times: one sample per task until
+    the first come back). A task lost as a whole (its worker died, or Dask gave up on it)
+    has its samples run again one per task, one task per thread meanwhile (none queued
+    behind a sample that may kill its worker); a sample lost again reruns alone in the
+    cluster, up to LOST_RETRIES times. Only a sample that kills its worker every time is
+    recorded as failed."""
     from dask.distributed import as_completed
     progress = SampleProgress(len(todo), stream)
-    futures = {}
-    for s in todo:
+    queue = list(todo)
+    queue.reverse()                          # pop() takes the samples in order
+    alone: list[Sample] = []                 # to run one per task (after a lost task)
+    lost: dict[str, int] = {}                # sample key -> tasks of it lost
+    futures: dict = {}
+    sample_times: list[float] = []
+
+    def task_of(s: Sample) -> dict:
         bag_dir = str((out / 'bags' / s.key).resolve()) if study.record_bag else None
         if bag_dir and Path(bag_dir).exists():      # a half-written bag of an interrupted run
             import shutil
             shutil.rmtree(bag_dir)
-        task = {'key': s.key, 'scenario_yaml': _scenario_yaml(s.files),
+        return {'key': s.key, 'files': s.files,
                 'trace_points': study.trace_points if TRACE_OUTPUT in study.outputs else 0,
                 'bag_dir': bag_dir}
-        fut = client.submit(run_sample, task, key=f'coil-sample-{s.key}', pure=False)
-        futures[fut] = s
+
+    def suspect(batch: Sequence[Sample]) -> bool:
+        """A sample alone in a task that was lost before: it runs alone in the cluster
+        (a worker that dies then takes no other sample with it)."""
+        return len(batch) == 1 and lost.get(batch[0].key, 0) > 0
+
+    def submit() -> None:
+        while alone or queue:
+            if any(suspect(b) for b in futures.values()):
+                return
+            if alone:
+                if suspect(alone[-1:]) and futures:
+                    return
+                limit = threads              # rerun: one task per thread, none queued
+            else:                            # one a thread until a sample time is known
+                limit = IN_FLIGHT_PER_THREAD * threads if sample_times else threads
+            if len(futures) >= limit:
+                return
+            if alone:
+                batch = [alone.pop()]
+            else:
+                n = batch_size(sample_times, len(queue), threads)
+                batch = [queue.pop() for _ in range(min(n, len(queue)))]
+            fut = client.submit(run_samples, [task_of(s) for s in batch],
+                                key=f'coil-samples-{batch[0].key}-{len(batch)}', pure=False)
+            futures[fut] = batch
+            done.add(fut)
+
+    done = as_completed([], with_results=True, raise_errors=False)
     try:
-        for fut in as_completed(list(futures)):
-            s = futures[fut]
-            try:
-                rec = fut.result()
-            except Exception as exc:     # noqa: BLE001 - e.g. a worker that died (KilledWorker)
-                rec = {'key': s.key, 'status': 'failed', 'error_type': type(exc).__name__,
+        submit()
+        for fut, result in done:
+            batch = futures.pop(fut)
+            if fut.status == 'finished':
+                records = result
+            elif len(batch) > 1 or lost.get(batch[0].key, 0) < LOST_RETRIES:
+                for s in batch:              # lost (a worker died): again, one per task
+                    lost[s.key] = lost.get(s.key, 0) + (len(batch) == 1)
+                alone.extend(reversed(batch))
+                stats['resubmitted'] = stats.get('resubmitted', 0) + len(batch)
+                records = []
+            else:                            # the worker died in this sample, again
+                exc = result[1] if isinstance(result, tuple) else result
+                rec = {'key': batch[0].key, 'status': 'failed',
+                       'error_type': type(exc).__name__,
                        'error': f'{type(exc).__name__}: {exc}'}
-            _write_record(out / 'samples' / f'{s.key}.json', rec)
-            stats['ran'] += 1
-            stats['failed'] += rec['status'] != 'ok'
-            progress.update(rec['status'] != 'ok')
+                records = [(rec, json.dumps(rec))]
+            for rec, text in records:
+                _write_text(out / 'samples' / f"{rec['key']}.json", text)
+                stats['ran'] += 1
+                stats['failed'] += rec['status'] != 'ok'
+                progress.update(rec['status'] != 'ok')
+                if rec.get('sample_wall_time') is not None:
+                    sample_times.append(rec['sample_wall_time'])
+            submit()
     except KeyboardInterrupt:
         client.cancel(list(futures))
         progress.close()
@@ -808,8 +884,12 @@ def _shutdown(client, cluster) -> None:
 
 def _write_record(path: Path, record: Mapping[str, Any]) -> None:
     """Atomically (rename) so an interrupt never leaves half a record."""
+    _write_text(path, json.dumps(record, default=_jsonable))
+
+
+def _write_text(path: Path, text: str) -> None:
     tmp = path.with_suffix('.tmp')
-    tmp.write_text(json.dumps(record, default=_jsonable))
+    tmp.write_text(text)
     os.replace(tmp, path)
 
 
@@ -886,6 +966,7 @@ def write_study_json(study: Study, out: Path, samples: Sequence[Sample], stats: 
     _write_record(out / 'study.json', doc)
 
 
+@functools.lru_cache(maxsize=1)
 def _versions() -> dict:
     from importlib import metadata
     out = {}

@@ -529,7 +529,13 @@ def load_scenario(paths: Iterable[str | Path]) -> Scenario:
     node's own overrides (plant: ``plant_simulator``, controllers: their sections).
     """
     paths = [Path(p) for p in paths]
-    files = read_parameter_files(paths)
+    return scenario_from_files(read_parameter_files(paths), tuple(str(p) for p in paths))
+
+
+def scenario_from_files(files: dict[str, dict[str, Any]], sources: tuple[str, ...] = ()
+                        ) -> Scenario:
+    """load_scenario on parameter files already read ({node or '/**': {dotted name:
+    value}}, as read_parameter_files gives them): the same layering and checks."""
     merged: dict[str, Any] = {}
     for node in ('/**',) + NODE_NAMES:
         if node == '/**':
@@ -542,7 +548,7 @@ def load_scenario(paths: Iterable[str | Path]) -> Scenario:
     # A node section may override a shared value for that node only (model mismatch);
     # the in-process simulation keeps them per node, see Scenario.for_node.
     full = validate_values(merged, node='scenario')
-    scenario = Scenario(values=full, sources=tuple(str(p) for p in paths))
+    scenario = Scenario(values=full, sources=sources)
     object.__setattr__(scenario, '_files', files)
     check_consistency(scenario)
     return scenario

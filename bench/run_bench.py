@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """make bench: speed figures written to runs/bench/results.json (not timed tests).
 
-Keys (issue 2, 3, 7, 13): core_r4a_realtime_factor, core_r4a_recorded_realtime_factor
+Keys (issue 2, 3, 7, 13, 14): core_r4a_realtime_factor, core_r4a_recorded_realtime_factor
 (simulated s per wall s, R4-A, 25 s simulated, 1 kHz physics, control at 500 Hz, all
-controllers and the supervisor active; best of 2 runs), graph_lockstep_realtime_factor
+controllers and the supervisor active; best of 2 runs; without a bag the control tick is
+compiled, core/loop/compiled.py: core_tick says whether it was), graph_lockstep_realtime_factor
 (composed: all six nodes in one container; _separate: one process each),
 graph_realtime_latency_p50_ms, graph_realtime_latency_p99_ms,
 graph_realtime_late_tick_fraction, graph_realtime_deadline_misses (the R4-A deployment
@@ -37,8 +38,10 @@ from coil_deploy.analysis.metrics import force_error    # noqa: E402  (F_e(T) vs
 
 def core_factors(scenario: Path) -> dict:
     from coil_deploy.core.plant import kernel
+    from coil_deploy.core.loop import compiled
     from coil_deploy.app.simulate import run_in_process
-    out = {'core_kernel': 'compiled' if kernel.load() else f'python ({kernel.why_not})'}
+    out = {'core_kernel': 'compiled' if kernel.load() else f'python ({kernel.why_not})',
+           'core_tick': 'compiled' if compiled.load() else f'python ({compiled.why_not})'}
     for key, record in (('core_r4a_realtime_factor', False),
                         ('core_r4a_recorded_realtime_factor', True)):
         best = None

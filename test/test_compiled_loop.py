@@ -307,3 +307,24 @@ def test_other_interpreters_compute_the_same_bits():
         result = json.loads(proc.stdout.strip().splitlines()[-1])
         assert result['python'] != sys.version.split()[0]
         assert not any(result['differences'].values()), result
+
+
+def test_coil_deploy_kernel_python_turns_the_compiled_tick_off(tmp_path):
+    """COIL_DEPLOY_KERNEL=python: no kernel at all; the run takes the fused Python loop and
+    says why (in a fresh process: the kernels are loaded once per process)."""
+    code = ('from pathlib import Path\n'
+            'from coil_deploy.core.loop import compiled, simulation\n'
+            'from coil_deploy.core.params.table import load_scenario\n'
+            f'sc = load_scenario([Path({str(ROOT / "config" / "r3a_force_regulation.yaml")!r})'
+            f', Path({str(tmp_path / "short.yaml")!r})])\n'
+            'nodes = simulation.NodeSet(sc)\n'
+            'print(compiled.load() is None, repr(compiled.unsupported(nodes)))\n'
+            'print(simulation.run(sc).completed, compiled.last.fault == "")\n')
+    (tmp_path / 'short.yaml').write_text(ALL_NODES + '    scenario: {duration: 0.5}\n')
+    env = dict(os.environ, COIL_DEPLOY_KERNEL='python')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    first, second = proc.stdout.strip().splitlines()
+    assert first.startswith('True') and 'COIL_DEPLOY_KERNEL=python' in first, first
+    assert second == 'True True', second        # completed; compiled.last never set

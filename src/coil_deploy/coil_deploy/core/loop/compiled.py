@@ -470,7 +470,8 @@ def _unpack(s: TickState, nodes: NodeSet, rows: np.ndarray, noise: tuple,
 
 
 class Handover:
-    """Where and why the last compiled run handed over (for tests and ``make bench``)."""
+    """Where and why this process's last compiled run handed over (tick None: it ran
+    compiled to its end); what tests and a curious user look at."""
 
     tick: int | None = None
     fault: str = ''

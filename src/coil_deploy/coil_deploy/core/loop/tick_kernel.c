@@ -605,14 +605,22 @@ static void plant_advance(TickState *s, int64_t n)
 }
 
 /* ---- one control tick: fused.run_nodes's loop body ---- */
-static int tick(TickState *s, const double *noise, int64_t n_noise, double *trace,
-                int64_t trace_cap)
-{
-    int64_t P = s->P, k, kf, ko, ring;
-    double h = s->h, fbg_in[2] = {0, 0}, w_in = 0.0, *row;
-    int sensed, flags = 0;
-    /* what the plant published since the last control tick */
-    for (int64_t i = 0; i < s->pub_n; ++i) {
+typedef struct {            /* what a node reads at tick k (fused.py's input dicts) */
+    int sensed;             /* both sensor streams published by k */
+    double bends[2], w;     /* fbg_samples[kf], fluoro_samples[ko][0] */
+    int prev, prev_sensed;  /* k > 0 (outputs of k - P exist); sensors at k - P */
+    int has_t_c, has_injection, has_target, has_torque, has_wdot, has_force;
+    double t_c, injection, target[2], torque[2], wdot, force;   /* of k - P */
+} Inputs;
+
+typedef struct {            /* this tick's outputs (fused.py ``outputs``) */
+    double growth[4], injection, tau[2], wdot, delta_w;
+    int has_joint, has_delta_w;     /* TIP_TARGET, JOINT_TARGETS, FORCE_ESTIMATE; DELTA_W */
+} Outputs;
+
+static void take_published(TickState *s)
+{   /* what the plant published since the last control tick */
+    for (int64_t i = 0; i < s->pub_n && !s->fault; ++i) {
         int64_t topic = s->pub_topic[i];
         double *v = s->pub_v[i];
         if (topic == T_FBG || topic == T_FLUORO) {
@@ -622,181 +630,216 @@ static int tick(TickState *s, const double *noise, int64_t n_noise, double *trac
             s->ring_n[topic]++;
             if (topic == T_FBG) { s->has_bends = 1; s->bends[0] = v[0]; s->bends[1] = v[1]; }
             /* the supervisor checks every sample on arrival (a break: Python's) */
-            stream_sample(s, (int)topic, (double)s->pub_stamp[i] * h, v);
+            stream_sample(s, (int)topic, (double)s->pub_stamp[i] * s->h, v);
         } else if (topic == T_FORCE) {
             s->f_e = v[0];
         } else if (topic == T_TIP) {
             s->tip[0] = v[0]; s->tip[1] = v[1];
         }
-        if (s->fault) return TICK_FAULT;
     }
     s->pub_n = 0;
+}
+
+static const double *ring_sample(const TickState *s, int topic, int64_t stamp)
+{   /* fbg_samples[stamp] / fluoro_samples[stamp]: the newest samples are kept */
+    for (int64_t i = 0; i < RING && i < s->ring_n[topic]; ++i)
+        if (s->ring_stamp[topic][i] == stamp) return s->ring_v[topic][i];
+    return NULL;
+}
+
+static Inputs inputs_at(TickState *s, int64_t k)
+{   /* Schedule.sensors_at(k), the stamps the nodes read, and the outputs of k - P */
+    Inputs in;
+    int64_t kf = latest_published(&s->sensor[T_FBG], k);
+    int64_t ko = latest_published(&s->sensor[T_FLUORO], k);
+    memset(&in, 0, sizeof in);
+    in.sensed = k >= 0 && kf >= 0 && ko >= 0;
+    if (in.sensed) {
+        const double *b = ring_sample(s, T_FBG, kf), *w = ring_sample(s, T_FLUORO, ko);
+        if (b == NULL || w == NULL) { FAIL(F_MISSING); return in; }
+        in.bends[0] = b[0]; in.bends[1] = b[1]; in.w = w[0];
+    }
+    in.prev = k > 0;
+    in.prev_sensed = in.prev && s->prev_sensed;
+    if (!in.prev) return in;
+    in.has_t_c = s->has_growth; in.t_c = s->out_growth[0];
+    in.has_injection = s->has_injection; in.injection = s->out_injection;
+    in.has_torque = s->has_torque; in.torque[0] = s->out_torque[0];
+    in.torque[1] = s->out_torque[1];
+    in.has_wdot = s->has_wdot; in.wdot = s->out_wdot;
+    in.has_target = in.prev_sensed && s->has_tip_target;
+    in.target[0] = s->out_tip_target[0]; in.target[1] = s->out_tip_target[1];
+    in.has_force = in.prev_sensed && s->has_force;
+    if (in.has_force)           /* fused._force_magnitude: -|F_e,est| of the wrench */
+        in.force = -hypot_(-s->out_force[0] * s->out_force[1],
+                           -s->out_force[0] * s->out_force[2]);
+    return in;
+}
+
+static void growth_step(TickState *s, int64_t k, const Inputs *in, Outputs *out)
+{   /* GrowthStep.step: integrate [last, k) with the rate commanded then (Eq. 2-34) */
+    Growth *g = &s->eg;
+    if (s->has_last_tick && k > s->last_tick) {
+        double tau_in = in->has_injection ? in->injection : 0.0, dt;
+        if (tau_in == 0.0) tau_in = 0.0;            /* (inputs.get(INJECTION) or 0.0) */
+        g->r_t = g->ratio * tau_in; g->r_m = g->rho_c * tau_in;      /* set_rate */
+        g->tau_in = tau_in; g->has_tau_in = 1;
+        dt = (double)(k - s->last_tick) * s->h;
+        g->t_c += g->r_t * dt;
+        g->m_c += g->r_m * dt;
+        g->injected += g->tau_in * dt;
+    }
+    s->has_last_tick = 1; s->last_tick = k;
+    out->growth[0] = g->t_c; out->growth[1] = g->m_c;
+    out->growth[2] = g->r_t; out->growth[3] = g->r_m;
+}
+
+static void joint_step(TickState *s, int64_t k, const Inputs *in, Outputs *out)
+{   /* JointStep.step (Eq. 3-18, corrected); without sensors the torque is held */
+    double t_c = in->has_t_c ? in->t_c : s->j_t_c0, q1;
+    int level;
+    out->tau[0] = s->j_last_tau[0]; out->tau[1] = s->j_last_tau[1];
+    if (!in->sensed) return;
+    if (!(fabs(in->bends[0]) <= PI && fabs(in->bends[1]) <= PI && finite2(in->bends))
+        || !(isfinite(in->w) && fabs(in->w) <= 1.0)) {
+        FAIL(F_IMPLAUSIBLE); return;                /* Plausible refuses: Python's */
+    }
+    s->j_has_bends = 1; s->j_bends[0] = in->bends[0]; s->j_bends[1] = in->bends[1];
+    s->j_has_w = 1; s->j_w = in->w;
+    q1 = s->jm.q0 + in->bends[0];
+    joint_update(s, q1, q1 + in->bends[1], in->w, t_c);
+    if (finite2(s->jc_tau)) {
+        s->j_last_tau[0] = s->jc_tau[0]; s->j_last_tau[1] = s->jc_tau[1];
+        level = 0;
+    } else level = 2;
+    if (!s->jc_ik[2]) level = 2;                    /* target unreachable */
+    out->tau[0] = s->j_last_tau[0]; out->tau[1] = s->j_last_tau[1];
+    out->has_joint = 1;
+    if ((k / s->P) % s->j_diag_every == 0 || level != s->j_last_level) s->j_last_level = level;
+}
+
+static void base_step(TickState *s, int64_t k, const Inputs *in, Outputs *out)
+{   /* BaseStep.step (Eq. 4-22, corrected); without sensors the base stands still */
+    double wdot = 0.0, delta_w = NAN;
+    int64_t iterations = 0;
+    int has_target = in->has_target;
+    out->wdot = 0.0; out->delta_w = NAN; out->has_delta_w = 0;
+    if (!in->sensed) return;
+    if (!(isfinite(in->w) && fabs(in->w) <= 1.0)) { FAIL(F_IMPLAUSIBLE); return; }
+    s->b_has_w = 1; s->b_w = in->w;
+    if (has_target && !finite2(in->target)) has_target = 0;     /* no target */
+    if (has_target) {                               /* BaseController.update */
+        int active = s->b_enabled && (double)k * s->h >= s->b_start_time - 1e-12;
+        delta_w = delta_w_bisection(&s->br, in->target[0], in->target[1], in->w,
+                                    s->b_tolerance, &iterations);
+        wdot = active ? -s->b_beta * tanh(div_(4.0 * delta_w, s->b_epsilon)) : 0.0;
+    }
+    out->wdot = isfinite(wdot) ? wdot : s->b_last_wdot;
+    if (isfinite(wdot)) s->b_last_wdot = out->wdot;
+    if (isfinite(delta_w)) { out->has_delta_w = 1; out->delta_w = delta_w; }
+    s->b_has_command = 1; s->bc_wdot = wdot; s->bc_delta_w = delta_w;
+    s->bc_iterations = iterations;
+}
+
+static void supervisor_step(TickState *s, int64_t k, const Inputs *in)
+{   /* SupervisorStep.step: the rules on the sensors of k and the outputs of k - P */
+    double t = (double)k * s->h, commands[4];
+    double t_c = in->has_t_c ? in->t_c : s->s_t_c0, force = 0.0;
+    int n = 0;
+    if (!in->sensed) return;
+    if (in->prev) {                                 /* SupervisorStep.inputs_at */
+        if (in->has_torque) { commands[0] = in->torque[0]; commands[1] = in->torque[1]; n = 2; }
+        commands[n++] = in->has_wdot ? in->wdot : 0.0;
+        commands[n++] = in->has_injection ? in->injection : 0.0;
+        force = in->has_force ? in->force : 0.0;
+    }
+    s->li_has = 1; s->li_t = t; s->li_bends[0] = in->bends[0]; s->li_bends[1] = in->bends[1];
+    s->li_w = in->w; s->li_t_c = t_c; s->li_force = force; s->li_n_commands = n;
+    for (int i = 0; i < n; ++i) s->li_commands[i] = commands[i];
+    for (int idx = 0; idx < 2; ++idx) {             /* Supervisor.stale(t, t) */
+        const Stream *st = &s->stream[idx];
+        if (st->on && st->has_arrival && t - st->arrival > st->timeout + 1e-9) {
+            FAIL(F_BREAK); return;
+        }
+    }
+    supervisor_check(s, t, in->bends, in->w, t_c, force, commands, n);
+}
+
+static void trace_row(TickState *s, int64_t k, const Outputs *out, double *row)
+{   /* fused.py's trace of tick k: 16 columns (compiled.py TRACE_COLUMNS) */
+    int flags = 0;                  /* which pairs are fused.NAN2 */
+    row[0] = (double)k * s->h;
+    row[1] = s->f_e;
+    row[2] = out->has_joint ? s->jc_fe : 0.0;
+    row[3] = s->w;
+    row[4] = out->wdot;
+    row[5] = out->has_delta_w ? out->delta_w : NAN;
+    row[6] = s->tip[0]; row[7] = s->tip[1];
+    if (out->has_joint) {
+        row[8] = s->jc_target[0]; row[9] = s->jc_target[1];
+        row[12] = s->jc_q_star[0] - s->jm.q0; row[13] = s->jc_q_star[1] - s->jc_q_star[0];
+    } else {
+        row[8] = row[9] = row[12] = row[13] = NAN;
+        flags |= 2 | 8;
+    }
+    if (s->has_bends) { row[10] = s->bends[0]; row[11] = s->bends[1]; }
+    else { row[10] = row[11] = NAN; flags |= 4; }
+    row[14] = s->pg.t_c;
+    row[15] = (double)flags;
+}
+
+static void keep_outputs(TickState *s, const Inputs *in, const Outputs *out, const double *row)
+{   /* published, prev_sensed = outputs, sensed */
+    memcpy(s->out_growth, out->growth, sizeof out->growth);
+    s->has_growth = s->has_injection = s->has_torque = s->has_wdot = 1;
+    s->out_injection = out->injection;
+    s->out_torque[0] = out->tau[0]; s->out_torque[1] = out->tau[1];
+    s->has_tip_target = s->has_joint_targets = s->has_force = out->has_joint;
+    if (out->has_joint) {
+        s->out_tip_target[0] = s->jc_target[0]; s->out_tip_target[1] = s->jc_target[1];
+        s->out_joint_targets[0] = row[12]; s->out_joint_targets[1] = row[13];
+        s->out_force[0] = s->jc_fe; s->out_force[1] = s->jc_u[0]; s->out_force[2] = s->jc_u[1];
+    }
+    s->out_wdot = out->wdot;
+    s->has_delta_w = out->has_delta_w; s->out_delta_w = out->delta_w;
+    s->prev_sensed = in->sensed;
+}
+
+static int tick(TickState *s, const double *noise, int64_t n_noise, double *trace,
+                int64_t trace_cap)
+{
+    int64_t k;
+    Inputs in;
+    Outputs out;
+    double *row;
+    take_published(s);
+    if (s->fault) return TICK_FAULT;
     k = s->tick;
-    kf = latest_published(&s->sensor[T_FBG], k);
-    ko = latest_published(&s->sensor[T_FLUORO], k);
-    sensed = k >= 0 && kf >= 0 && ko >= 0;
-    if (sensed) {                   /* fbg_samples[kf], fluoro_samples[ko][0] */
-        int found = 0;
-        for (ring = 0; ring < RING && ring < s->ring_n[T_FBG]; ++ring)
-            if (s->ring_stamp[T_FBG][ring] == kf) {
-                fbg_in[0] = s->ring_v[T_FBG][ring][0]; fbg_in[1] = s->ring_v[T_FBG][ring][1];
-                found |= 1;
-            }
-        for (ring = 0; ring < RING && ring < s->ring_n[T_FLUORO]; ++ring)
-            if (s->ring_stamp[T_FLUORO][ring] == ko) { w_in = s->ring_v[T_FLUORO][ring][0]; found |= 2; }
-        if (found != 3) { FAIL(F_MISSING); return TICK_FAULT; }
-    }
-    {
-        /* the inputs of k - P (none at k <= 0) */
-        int prev = k > 0, prev_sensed = (int)s->prev_sensed;
-        int has_tc = prev && s->has_growth;
-        double t_c_in = s->has_growth ? s->out_growth[0] : 0.0;
-        int has_inj_in = prev && s->has_injection;
-        double inj_in = s->out_injection;
-        int has_target_in = prev && prev_sensed && s->has_tip_target;
-        double target_in[2] = {s->out_tip_target[0], s->out_tip_target[1]};
-        int has_torque_in = prev && s->has_torque, has_wdot_in = prev && s->has_wdot;
-        double torque_in[2] = {s->out_torque[0], s->out_torque[1]}, wdot_in = s->out_wdot;
-        int has_force_in = prev && prev_sensed && s->has_force;
-        double force_in = 0.0;
-        /* this tick's outputs */
-        double injection, tau[2], wdot, delta_w = NAN;
-        int has_joint = 0, has_delta_w = 0;
-        double growth_out[4];
-        if (has_force_in)           /* fused._force_magnitude */
-            force_in = -hypot_(-s->out_force[0] * s->out_force[1],
-                               -s->out_force[0] * s->out_force[2]);
-        /* operator (OperatorStep) */
-        injection = (s->op_start <= k && k < s->op_stop) ? s->op_rate : 0.0;
-        /* growth estimator (GrowthStep) */
-        {
-            Growth *g = &s->eg;
-            if (s->has_last_tick && k > s->last_tick) {
-                double tau_in = has_inj_in ? inj_in : 0.0, dt;
-                if (tau_in == 0.0) tau_in = 0.0;        /* (x or 0.0) */
-                g->r_t = g->ratio * tau_in; g->r_m = g->rho_c * tau_in;
-                g->tau_in = tau_in; g->has_tau_in = 1;
-                dt = (double)(k - s->last_tick) * h;
-                g->t_c += g->r_t * dt;
-                g->m_c += g->r_m * dt;
-                g->injected += (g->has_tau_in ? g->tau_in : 0.0) * dt;
-            }
-            s->has_last_tick = 1; s->last_tick = k;
-            growth_out[0] = g->t_c; growth_out[1] = g->m_c;
-            growth_out[2] = g->r_t; growth_out[3] = g->r_m;
-        }
-        /* joint controller (JointStep) */
-        tau[0] = s->j_last_tau[0]; tau[1] = s->j_last_tau[1];
-        if (sensed) {
-            double t_c = has_tc ? t_c_in : s->j_t_c0, q1;
-            int level;
-            if (!(fabs(fbg_in[0]) <= PI && fabs(fbg_in[1]) <= PI && finite2(fbg_in))
-                || !(isfinite(w_in) && fabs(w_in) <= 1.0)) {
-                FAIL(F_IMPLAUSIBLE); return TICK_FAULT;
-            }
-            s->j_has_bends = 1; s->j_bends[0] = fbg_in[0]; s->j_bends[1] = fbg_in[1];
-            s->j_has_w = 1; s->j_w = w_in;
-            q1 = s->jm.q0 + fbg_in[0];
-            joint_update(s, q1, q1 + fbg_in[1], w_in, t_c);
-            if (finite2(s->jc_tau)) {
-                s->j_last_tau[0] = s->jc_tau[0]; s->j_last_tau[1] = s->jc_tau[1];
-                level = 0;
-            } else level = 2;
-            if (!s->jc_ik[2]) level = 2;
-            tau[0] = s->j_last_tau[0]; tau[1] = s->j_last_tau[1];
-            has_joint = 1;
-            if ((k / P) % s->j_diag_every == 0 || level != s->j_last_level) s->j_last_level = level;
-        }
-        /* base controller (BaseStep) */
-        wdot = 0.0;
-        if (sensed) {
-            double bw, bc_wdot = 0.0, bc_dw = NAN;
-            int64_t iterations = 0;
-            if (!(isfinite(w_in) && fabs(w_in) <= 1.0)) { FAIL(F_IMPLAUSIBLE); return TICK_FAULT; }
-            s->b_has_w = 1; s->b_w = bw = w_in;
-            if (has_target_in && !finite2(target_in)) has_target_in = 0;
-            if (has_target_in) {
-                int active;
-                bc_dw = delta_w_bisection(&s->br, target_in[0], target_in[1], bw, s->b_tolerance,
-                                          &iterations);
-                active = s->b_enabled && (double)k * h >= s->b_start_time - 1e-12;
-                bc_wdot = active ? -s->b_beta * tanh(div_(4.0 * bc_dw, s->b_epsilon)) : 0.0;
-            }
-            wdot = isfinite(bc_wdot) ? bc_wdot : s->b_last_wdot;
-            if (isfinite(bc_wdot)) s->b_last_wdot = wdot;
-            if (isfinite(bc_dw)) { has_delta_w = 1; delta_w = bc_dw; }
-            s->b_has_command = 1; s->bc_wdot = bc_wdot; s->bc_delta_w = bc_dw;
-            s->bc_iterations = iterations;
-        }
+    in = inputs_at(s, k);
+    if (s->fault) return TICK_FAULT;
+    memset(&out, 0, sizeof out);
+    /* the node steps in fused.py's order, on the inputs of k */
+    out.injection = (s->op_start <= k && k < s->op_stop) ? s->op_rate : 0.0;  /* operator */
+    growth_step(s, k, &in, &out);
+    joint_step(s, k, &in, &out);
+    if (!s->fault) base_step(s, k, &in, &out);
+    if (!s->fault) supervisor_step(s, k, &in);
+    if (s->fault) return TICK_FAULT;
+    if (s->trace_n >= trace_cap) { FAIL(F_CAPACITY); return TICK_FAULT; }
+    row = trace + s->trace_n * TRACE_COLS;
+    trace_row(s, k, &out, row);
+    s->trace_n++;
+    keep_outputs(s, &in, &out, row);
+    s->last_k = k;
+    /* the plant applies tick k's commands and integrates to the next control tick */
+    s->tau[0] = out.tau[0]; s->tau[1] = out.tau[1];
+    s->wdot = out.wdot; s->injection = out.injection;
+    if (s->tick >= s->end_tick) { s->ended = 1; return TICK_ENDED; }
+    do {
+        plant_advance(s, next_event(s));
+        if (!s->fault) publish(s, noise, n_noise);
         if (s->fault) return TICK_FAULT;
-        /* supervisor (SupervisorStep.step) */
-        if (sensed) {
-            double t = (double)k * h, commands[4];
-            int n_commands = 0;
-            double sup_tc = has_tc ? t_c_in : s->s_t_c0, sup_fe = 0.0;
-            if (prev) {
-                if (has_torque_in) { commands[0] = torque_in[0]; commands[1] = torque_in[1]; n_commands = 2; }
-                commands[n_commands++] = has_wdot_in ? wdot_in : 0.0;
-                commands[n_commands++] = has_inj_in ? inj_in : 0.0;
-                sup_fe = prev_sensed && has_force_in ? force_in : 0.0;
-            }
-            s->li_has = 1; s->li_t = t; s->li_bends[0] = fbg_in[0]; s->li_bends[1] = fbg_in[1];
-            s->li_w = w_in; s->li_t_c = sup_tc; s->li_force = sup_fe;
-            s->li_n_commands = n_commands;
-            for (int i = 0; i < n_commands; ++i) s->li_commands[i] = commands[i];
-            for (int idx = 0; idx < 2; ++idx) {         /* Supervisor.stale(t, t) */
-                Stream *st = &s->stream[idx];
-                if (st->on && st->has_arrival && t - st->arrival > st->timeout + 1e-9) {
-                    FAIL(F_BREAK); return TICK_FAULT;
-                }
-            }
-            supervisor_check(s, t, fbg_in, w_in, sup_tc, sup_fe, commands, n_commands);
-            if (s->fault) return TICK_FAULT;
-        }
-        /* the trace (fused.py) */
-        if (s->trace_n >= trace_cap) { FAIL(F_CAPACITY); return TICK_FAULT; }
-        row = trace + s->trace_n * TRACE_COLS;
-        row[0] = (double)k * h;
-        row[1] = s->f_e;
-        row[2] = has_joint ? s->jc_fe : 0.0;
-        row[3] = s->w;
-        row[4] = wdot;
-        row[5] = has_delta_w ? delta_w : NAN;
-        row[6] = s->tip[0]; row[7] = s->tip[1];
-        if (has_joint) { row[8] = s->jc_target[0]; row[9] = s->jc_target[1]; }
-        else { row[8] = row[9] = NAN; flags |= 2; }
-        if (s->has_bends) { row[10] = s->bends[0]; row[11] = s->bends[1]; }
-        else { row[10] = row[11] = NAN; flags |= 4; }
-        if (has_joint) {
-            row[12] = s->jc_q_star[0] - s->jm.q0; row[13] = s->jc_q_star[1] - s->jc_q_star[0];
-        } else { row[12] = row[13] = NAN; flags |= 8; }
-        row[14] = s->pg.t_c;
-        row[15] = (double)flags;        /* which pairs are fused.NAN2 (compiled.py) */
-        s->trace_n++;
-        /* published = outputs; prev_sensed = sensed */
-        s->has_growth = 1; memcpy(s->out_growth, growth_out, sizeof growth_out);
-        s->has_injection = 1; s->out_injection = injection;
-        s->has_torque = 1; s->out_torque[0] = tau[0]; s->out_torque[1] = tau[1];
-        s->has_tip_target = s->has_joint_targets = s->has_force = has_joint;
-        if (has_joint) {
-            s->out_tip_target[0] = s->jc_target[0]; s->out_tip_target[1] = s->jc_target[1];
-            s->out_joint_targets[0] = row[12]; s->out_joint_targets[1] = row[13];
-            s->out_force[0] = s->jc_fe; s->out_force[1] = s->jc_u[0]; s->out_force[2] = s->jc_u[1];
-        }
-        s->has_wdot = 1; s->out_wdot = wdot;
-        s->has_delta_w = has_delta_w; s->out_delta_w = delta_w;
-        s->prev_sensed = sensed;
-        s->last_k = k;
-        /* the plant applies tick k's commands and integrates to the next control tick */
-        s->tau[0] = tau[0]; s->tau[1] = tau[1]; s->wdot = wdot; s->injection = injection;
-        if (s->tick >= s->end_tick) { s->ended = 1; return TICK_ENDED; }
-        do {
-            plant_advance(s, next_event(s));
-            if (s->fault) return TICK_FAULT;
-            publish(s, noise, n_noise);
-            if (s->fault) return TICK_FAULT;
-        } while (s->tick % P != 0);
-    }
+    } while (s->tick % s->P != 0);
     return TICK_OK;
 }
 

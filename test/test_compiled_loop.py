@@ -2,7 +2,7 @@
 Python loop (issue 14 item 5).
 
 Every scenario of config/ and every case of test_fused_loop.py (noise, an FBG dropout, a
-break, a plant mismatch) runs both ways without a sink: the trace (every float by its
+break, geometric growth, a plant mismatch) runs both ways without a sink: the trace (every float by its
 bits: NaN and -0.0 included), the outcome and the state every node object holds at the
 end (the plant, its generator, the controllers, the supervisor with its sensor checks and
 storage watch) must be the same. A run that breaks is handed to the Python loop at the
@@ -84,11 +84,16 @@ def node_state(nodes) -> dict:
 
 
 def run_both(scenario, progress=False):
-    """(fused record, compiled record): outcome, trace bits, node state bits, progress."""
+    """(fused record, compiled record): outcome, trace bits, node state bits, progress.
+    Both start from the same growth profiles: their warn-once flag reset (and put back)."""
     records = []
+    grown = profiles(scenario)
+    flags = [(p, p._warned) for p in grown if hasattr(p, '_warned')]    # source.GrowthRatio
     for tick in (False, True):
         calls: list[float] = []
-        nodes = simulation.NodeSet(scenario, *profiles(scenario))
+        for profile, _ in flags:
+            profile._warned = False
+        nodes = simulation.NodeSet(scenario, *grown)
         assert fused.shared_schedule(nodes)
         if tick:
             assert compiled.unsupported(nodes) is None, compiled.unsupported(nodes)
@@ -100,6 +105,8 @@ def run_both(scenario, progress=False):
                                     outcome.break_reason, outcome.ticks),
                         'trace': bits(trace), 'state': bits(node_state(nodes)),
                         'progress': calls, 'rows': len(outcome.trace.t)})
+    for profile, warned in flags:
+        profile._warned = warned
     return records
 
 
@@ -129,12 +136,7 @@ def scenario_file(tmp_path, name: str, overlay: str = ''):
 def test_every_scenario_is_bitwise_the_fused_loop(tmp_path, name):
     scenario = scenario_file(tmp_path, name)
     nodes = simulation.NodeSet(scenario, *profiles(scenario))
-    why = compiled.unsupported(nodes)
-    if why is not None:
-        # the one kind of scenario the kernel does not take: geometric growth
-        assert 'geometric' in why, why
-        assert scenario.values['growth.source'] == 'geometric'
-        return
+    assert compiled.unsupported(nodes) is None, compiled.unsupported(nodes)
     want, got = run_both(scenario)
     assert not differences(want, got), differences(want, got)
     assert got['rows'] > 100
@@ -146,10 +148,10 @@ def test_every_scenario_is_bitwise_the_fused_loop(tmp_path, name):
         assert compiled.last.tick is not None
 
 
-@pytest.mark.parametrize('name', [n for n in CASES if 'r4c' not in n])
+@pytest.mark.parametrize('name', list(CASES))
 def test_the_fused_loop_cases_are_bitwise_the_same(tmp_path, name):
-    """Noise on both sensors, an FBG dropout, a break (as test_fused_loop.py; its r4c
-    cases grow geometrically: not compiled), with progress reports."""
+    """Noise on both sensors, an FBG dropout, a break, geometric growth, a plant on
+    another mesh (as test_fused_loop.py), with progress reports."""
     want, got = run_both(load(tmp_path, name), progress=True)
     assert not differences(want, got), differences(want, got)
     assert got['progress'], 'no progress was reported'
@@ -227,18 +229,40 @@ def test_the_comparison_sees_one_ulp(tmp_path, monkeypatch):
     assert any(d.startswith('state') for d in found), found
 
 
+def test_geometric_growth_past_its_profile_hands_over_for_the_warning(tmp_path, caplog,
+                                                                      monkeypatch):
+    """GrowthRatio warns once when the injected length passes the profile's end (the
+    scenario check keeps that to rounding): the kernel hands that tick to Python, which
+    logs it. Here the (cached, shared) profile is made to end at 0.05 m of the 0.0575 m
+    injected, for this test only."""
+    import logging
+    scenario = scenario_file(tmp_path, 'r4c_geometric_growth.yaml',
+                             ALL_NODES + '    scenario: {duration: 12.0}\n'
+                             '    operator: {injection_start: 0.5, injection_stop: 12.0}\n')
+    for profile in profiles(scenario):
+        if hasattr(profile, 'coil_length'):
+            monkeypatch.setattr(profile, 'coil_length', 0.05)
+    with caplog.at_level(logging.WARNING):
+        want, got = run_both(scenario)
+    assert not differences(want, got), differences(want, got)
+    assert compiled.last.fault == 'Python logs', compiled.last.fault
+    warned = [r for r in caplog.records if 'exceeds the' in r.getMessage()]
+    assert len(warned) == 2, [r.getMessage() for r in warned]      # once in each run
+
+
 def test_simulation_run_takes_the_kernel_only_without_a_sink(tmp_path):
     """simulation.run: no sink, the kernel; compiled_tick=False or a sink, the fused loop;
-    geometric growth: unsupported, named."""
+    a sin(phi) profile of another kind: unsupported, named."""
     scenario = load(tmp_path, 'r3a')
     compiled.last.tick, compiled.last.fault = -1, 'unset'
     simulation.run(scenario, compiled_tick=False)
     assert compiled.last.tick == -1, 'compiled_tick=False took the kernel'
     simulation.run(scenario)
     assert compiled.last.tick is None and compiled.last.fault == ''
-    geo = load(tmp_path, 'r4c_geometric')
-    why = compiled.unsupported(simulation.NodeSet(geo, *profiles(geo)))
-    assert why and 'geometric' in why
+    nodes = simulation.NodeSet(scenario)
+    nodes.plant.growth.ratio = lambda s: 0.4
+    why = compiled.unsupported(nodes)
+    assert why and 'sin(phi) profile' in why, why
 
 
 def test_the_kernel_rounds_to_12_digits_as_python():

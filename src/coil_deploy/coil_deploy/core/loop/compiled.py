@@ -31,6 +31,7 @@ import numpy as np
 
 from coil_deploy.core.control.base import BaseCommand
 from coil_deploy.core.control.joint import JointCommand
+from coil_deploy.core.growth import source
 from coil_deploy.core.loop import fused
 from coil_deploy.core.loop.fused import NAN2, LoopState
 from coil_deploy.core.loop.nodes import NodeSet, Outcome, Trace
@@ -49,7 +50,7 @@ PYTHONS = (10, 11, 12, 13)      # the CPython minors pyfloat.h reproduces (3.x)
 
 RUN_PAUSED, RUN_ENDED, RUN_HANDED_BACK = 0, 1, 2
 FAULTS = ('none', 'break or failing rule', 'Python raises', 'capacity', 'implausible sample',
-          'missing input')
+          'missing input', 'Python logs')
 TOPICS = (FBG, FLUORO, CONTACT_FORCE, TIP_POSITION)      # tick_kernel.c T_FBG ...
 TRACE_COLUMNS = 16
 PROGRESS_TICKS = 50             # fused.py calls progress every 50 control ticks
@@ -60,12 +61,17 @@ _tried = False
 
 
 # ---- the state layout, read from tick_state.h ----
+def _defines(text: str) -> dict[str, int]:
+    """The header's numeric #defines (capacities)."""
+    return {name: int(value) for name, value in
+            re.findall(r'^#define\s+(\w+)\s+(\d+)', text, flags=re.M)}
+
+
 def _structures(text: str) -> dict[str, type]:
     """ctypes structures of the header's typedef structs (double, int64_t and earlier
     structs, fixed arrays whose sizes are numbers or its #defines)."""
+    defines = _defines(text)
     text = re.sub(r'/\*.*?\*/', '', text, flags=re.S)
-    defines = {name: int(value) for name, value in
-               re.findall(r'^#define\s+(\w+)\s+(\d+)', text, flags=re.M)}
     types: dict[str, type] = {'double': ctypes.c_double, 'int64_t': ctypes.c_int64}
     for body, name in re.findall(r'typedef struct\s*\{(.*?)\}\s*(\w+);', text, flags=re.S):
         fields = []
@@ -84,6 +90,7 @@ def _structures(text: str) -> dict[str, type]:
 
 
 TickState: type = ctypes.Structure      # the layout, read by load()
+CAPACITY: dict[str, int] = {}           # tick_state.h's #defines, read by load()
 
 
 def load():
@@ -100,7 +107,9 @@ def load():
         why_not = f'CPython 3.{sys.version_info[1]}: pyfloat.h reproduces 3.10 to 3.13 only'
         return None
     try:
-        TickState = _structures(HEADER.read_text())['TickState']
+        header = HEADER.read_text()
+        TickState = _structures(header)['TickState']
+        CAPACITY.update(_defines(header))
         lib = kernel.build('tick_kernel', [PLANT_SOURCE, SOURCE], [HEADER, PYFLOAT])
     except (OSError, ValueError, subprocess.SubprocessError) as exc:
         why_not = f'build failed: {exc}'
@@ -121,14 +130,14 @@ def _mirrored() -> dict[tuple[str, str], object]:
     """The Python code the kernel mirrors, as imported: every function and class of its
     modules, and every attribute of those classes."""
     from coil_deploy.core.control import base, constraints, joint
-    from coil_deploy.core.growth import rate
+    from coil_deploy.core.growth import rate, source
     from coil_deploy.core.loop import steps
     from coil_deploy.core.model import dynamics, kinematics
     from coil_deploy.core.plant import physics
     from coil_deploy.core.safety import sensor_checks, storage, supervisor
     code: dict[tuple[str, str], object] = {}
-    for module in (base, constraints, joint, rate, steps, dynamics, kinematics, physics,
-                   sensor_checks, storage, supervisor, fused):
+    for module in (base, constraints, joint, rate, source, steps, dynamics, kinematics,
+                   physics, sensor_checks, storage, supervisor, fused):
         for name, obj in vars(module).items():
             if callable(obj) and getattr(obj, '__module__', None) == module.__name__:
                 code[module.__name__, name] = obj
@@ -172,28 +181,30 @@ def unsupported(nodes: NodeSet) -> str | None:
         patched = [n for n in vars(obj) if callable(getattr(type(obj), n, None))]
         if patched:
             return f'{type(obj).__name__}.{patched[0]} replaced on the instance'
-    plant, sup = nodes.plant, nodes.supervisor
+    plant, sup, cap = nodes.plant, nodes.supervisor, CAPACITY
     if not fused.shared_schedule(nodes):
         return 'the nodes do not share the plant schedule'
     s = nodes.schedule
     for own, sched in ((plant.fbg, s.fbg), (plant.fluoro, s.fluoro)):
         if (own.period, own.latency, own.gap) != (sched.period, sched.latency, sched.gap):
             return 'the plant samples on another schedule than the nodes read'
-        if own.latency // own.period + 2 > 16:
-            return 'a sensor latency of more than 14 sample periods'
+        if own.latency // own.period + 2 > cap['PENDING']:
+            return f"a sensor latency of more than {cap['PENDING'] - 2} sample periods"
     for growth in (plant.growth, nodes.estimator):
-        if not hasattr(growth.ratio, 'constant'):
-            return 'geometric growth (sin(phi) of the injected length)'
+        ratio = growth.ratio
+        if not (hasattr(ratio, 'constant') or (type(ratio) is source.GrowthRatio
+                                               and ratio._n <= cap['MAX_TABLE'])):
+            return f'a sin(phi) profile the kernel cannot read ({type(ratio).__name__})'
     if nodes.base.method != 'bisection':
         return f'base.delta_w_method {nodes.base.method}'
     if plant.tick != 0 or sup.state.broken or nodes.supervisor_step.silent:
         return 'not a fresh run'
     for region in (nodes.region_base, nodes.region_sup):
-        if len(region._wall_edges) > 32 or len(region._coef) > 8:
-            return 'a wall polygon of more than 32 edges'
+        if len(region._wall_edges) > cap['MAX_EDGES'] or len(region._coef) > cap['MAX_COEF']:
+            return f"a wall polygon of more than {cap['MAX_EDGES']} edges"
     st = sup.storage
-    if st is not None and (st.window > 64 or len(st.kappas) > 33):
-        return 'a storage window of more than 64 samples'
+    if st is not None and (st.window > cap['MAX_WINDOW'] or len(st.kappas) > cap['MAX_KAPPA']):
+        return f"a storage window of more than {cap['MAX_WINDOW']} samples"
     return None
 
 
@@ -215,12 +226,21 @@ def _region(dst, region) -> None:
     dst.c0x, dst.c0y = region.c0
 
 
-def _growth(dst, growth) -> None:
+def _growth(dst, growth, table) -> None:
     g = growth.state
     dst.t_c, dst.m_c, dst.injected, dst.r_t, dst.r_m = g.t_c, g.m_c, g.injected, g.r_t, g.r_m
     dst.has_tau_in = hasattr(growth, '_tau_in')
     dst.tau_in = getattr(growth, '_tau_in', 0.0)
-    dst.ratio, dst.rho_c = growth.ratio.constant, growth.rho_c
+    dst.rho_c = growth.rho_c
+    ratio = growth.ratio
+    if hasattr(ratio, 'constant'):              # constant_ratio (Table 4-1)
+        dst.ratio, dst.n_table = ratio.constant, 0
+    else:                                       # source.GrowthRatio (Algorithm 2)
+        dst.n_table = ratio._n
+        table[:ratio._n] = ratio._sin_phi
+        dst.delta_l, dst.boundary_slack = ratio._delta_l, source._BOUNDARY_SLACK
+        dst.warn_above = ratio.coil_length * (1.0 + source._LENGTH_SLACK)  # as __call__
+        dst.warned = ratio._warned
 
 
 def _noise(nodes: NodeSet) -> tuple[list[float], list[float], tuple]:
@@ -254,7 +274,7 @@ def _pack(nodes: NodeSet, published_now: list) -> TickState:
     s.x[:] = plant.x
     s.w, s.wdot, s.injection, s.tick = plant.w, plant.wdot, plant.injection, plant.tick
     s.tau[:] = plant.tau
-    _growth(s.pg, plant.growth)
+    _growth(s.pg, plant.growth, s.ratio_table[0])
     for dst, sch, pending in ((s.sensor[0], plant.fbg, plant._pending['fbg']),
                               (s.sensor[1], plant.fluoro, plant._pending['fluoro'])):
         dst.period, dst.latency = sch.period, sch.latency
@@ -274,7 +294,7 @@ def _pack(nodes: NodeSet, published_now: list) -> TickState:
     # operator and growth estimator
     op = nodes.schedule_op
     s.op_rate, s.op_start, s.op_stop = op.rate, op.start_tick, op.stop_tick
-    _growth(s.eg, nodes.estimator)
+    _growth(s.eg, nodes.estimator, s.ratio_table[1])
     # joint controller
     _model(s.jm, jstep.model)
     s.j_f_star, s.j_t_c0 = nodes.joint.f_star, jstep.t_c0

@@ -26,7 +26,7 @@ void plant_steps(const double *p, double *x, double *q, int n, double h, double 
                  double tau2, double wdot, double r_t, double r_m, double tau_in);
 
 /* why a tick was handed back (compiled.py FAULTS) */
-enum { F_NONE, F_BREAK, F_RAISES, F_CAPACITY, F_IMPLAUSIBLE, F_MISSING };
+enum { F_NONE, F_BREAK, F_RAISES, F_CAPACITY, F_IMPLAUSIBLE, F_MISSING, F_PYTHON };
 enum { T_FBG, T_FLUORO, T_FORCE, T_TIP };
 enum { RUN_PAUSED, RUN_ENDED, RUN_HANDED_BACK };
 #define TICK_OK 0
@@ -142,6 +142,26 @@ static int in_convex(const Region *g, double x, double y)
         if (e[4] * (e[2] * (y - e[1]) - e[3] * (x - e[0])) < 0.0) return 0;
     }
     return 1;
+}
+
+/* ---- growth (rate.CoilGrowth.set_rate with its ratio) ---- */
+static double ratio_at(TickState *s, const Growth *g, const double *table, double injected)
+{   /* sin(phi) at the injected length: the constant, or GrowthRatio.__call__ */
+    double index;
+    if (g->n_table == 0) return g->ratio;
+    if (!isfinite(injected)) { FAIL(F_RAISES); return 0.0; }
+    if (injected > g->warn_above && !g->warned) { FAIL(F_PYTHON); return 0.0; }   /* logs */
+    index = floor(div_(injected, g->delta_l) + g->boundary_slack);
+    (void)s;
+    return table[index < 0.0 ? 0 : index > (double)(g->n_table - 1) ? g->n_table - 1
+                                                                    : (int64_t)index];
+}
+
+static void set_rate(TickState *s, Growth *g, const double *table, double tau_in)
+{   /* CoilGrowth.set_rate (Eqs. A-5, 2-35) */
+    g->r_t = ratio_at(s, g, table, g->injected) * tau_in;
+    g->r_m = g->rho_c * tau_in;
+    g->tau_in = tau_in; g->has_tau_in = 1;
 }
 
 /* ---- joint controller (JointController.update, unbroken) ---- */
@@ -592,9 +612,8 @@ static void plant_advance(TickState *s, int64_t n)
 {   /* Plant.advance with CoilGrowth.set_rate; then PlantStep.advance's finite check */
     Growth *g = &s->pg;
     double q[4], xs[7];
-    g->r_t = g->ratio * s->injection;
-    g->r_m = g->rho_c * s->injection;
-    g->tau_in = s->injection; g->has_tau_in = 1;
+    set_rate(s, g, s->ratio_table[0], s->injection);
+    if (s->fault) return;
     q[0] = s->w; q[1] = g->t_c; q[2] = g->m_c; q[3] = g->injected;
     plant_steps(s->kp, s->x, q, (int)n, s->h, s->tau[0], s->tau[1], s->wdot, g->r_t, g->r_m,
                 s->injection);
@@ -682,8 +701,7 @@ static void growth_step(TickState *s, int64_t k, const Inputs *in, Outputs *out)
     if (s->has_last_tick && k > s->last_tick) {
         double tau_in = in->has_injection ? in->injection : 0.0, dt;
         if (tau_in == 0.0) tau_in = 0.0;            /* (inputs.get(INJECTION) or 0.0) */
-        g->r_t = g->ratio * tau_in; g->r_m = g->rho_c * tau_in;      /* set_rate */
-        g->tau_in = tau_in; g->has_tau_in = 1;
+        set_rate(s, g, s->ratio_table[1], tau_in);
         dt = (double)(k - s->last_tick) * s->h;
         g->t_c += g->r_t * dt;
         g->m_c += g->r_m * dt;

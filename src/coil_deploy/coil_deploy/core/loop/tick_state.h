@@ -18,6 +18,7 @@
 #define WEIGHTS 8           /* cached fit weights of regular windows */
 #define PUBLISHED 32        /* samples the plant publishes between two control ticks */
 #define TRACE_COLS 16       /* one trace row (compiled.py TRACE_COLUMNS) */
+#define MAX_TABLE 4096      /* segments of a geometric growth profile */
 
 typedef struct {            /* catheter.Model, with the constants Python derives once */
     double q0, x0, y0, l, m, k, d, g, k_c, d_c, dl0, k_e, delta_max, xe, ye, nx, ny, q_max;
@@ -70,8 +71,12 @@ typedef struct {            /* StorageMonitor._weights: (n, round(dt, 12)) -> (c
 } Weights;
 
 typedef struct {            /* a CoilGrowth (the plant's or the estimator's) */
-    double t_c, m_c, injected, r_t, r_m, tau_in, ratio, rho_c;
+    double t_c, m_c, injected, r_t, r_m, tau_in, rho_c;
     int64_t has_tau_in;
+    /* sin(phi) of the injected length: constant_ratio's ``constant`` (n_table 0), or
+       source.GrowthRatio's steps (TickState.ratio_table; Algorithm 2) */
+    double ratio, delta_l, boundary_slack, warn_above;
+    int64_t n_table, warned;
 } Growth;
 
 typedef struct {
@@ -134,4 +139,5 @@ typedef struct {
     double li_t, li_bends[2], li_w, li_t_c, li_force, li_commands[4];
     /* not in the per-tick snapshot (the fields above are): */
     Weights weights;
+    double ratio_table[2][MAX_TABLE];   /* sin(phi) per segment: plant, estimator */
 } TickState;

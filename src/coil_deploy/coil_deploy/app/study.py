@@ -777,6 +777,7 @@ def _execute(client, study: Study, out: Path, todo: Sequence[Sample], stream,
     lost: dict[str, int] = {}                # sample key -> tasks of it lost
     futures: dict = {}
     sample_times: list[float] = []
+    serial = itertools.count()
 
     def task_of(s: Sample) -> dict:
         bag_dir = str((out / 'bags' / s.key).resolve()) if study.record_bag else None
@@ -809,42 +810,58 @@ def _execute(client, study: Study, out: Path, todo: Sequence[Sample], stream,
             else:
                 n = batch_size(sample_times, len(queue), threads)
                 batch = [queue.pop() for _ in range(min(n, len(queue)))]
+            # a key of its own per submission: Dask answers a key it still holds (a lost
+            # task's, rerun) with that task's old result
             fut = client.submit(run_samples, [task_of(s) for s in batch],
-                                key=f'coil-samples-{batch[0].key}-{len(batch)}', pure=False)
+                                key=f'coil-samples-{batch[0].key}-{len(batch)}-{next(serial)}',
+                                pure=False)
             futures[fut] = batch
             done.add(fut)
 
     done = as_completed([], with_results=True, raise_errors=False)
+    received: list[tuple[dict, str]] = []   # records taken from Dask, not yet on disk
+    written: dict[str, bool] = {}           # key -> the sample failed (each written once)
+
+    def keep(rec: dict, text: str) -> None:
+        _write_text(out / 'samples' / f"{rec['key']}.json", text)
+        if rec['key'] not in written:
+            written[rec['key']] = rec['status'] != 'ok'
+            progress.update(rec['status'] != 'ok')
+            if rec.get('sample_wall_time') is not None:
+                sample_times.append(rec['sample_wall_time'])
+
     try:
         submit()
         for fut, result in done:
             batch = futures.pop(fut)
             if fut.status == 'finished':
-                records = result
+                received.extend(result)
             elif len(batch) > 1 or lost.get(batch[0].key, 0) < LOST_RETRIES:
                 for s in batch:              # lost (a worker died): again, one per task
                     lost[s.key] = lost.get(s.key, 0) + (len(batch) == 1)
                 alone.extend(reversed(batch))
                 stats['resubmitted'] = stats.get('resubmitted', 0) + len(batch)
-                records = []
             else:                            # the worker died in this sample, again
                 exc = result[1] if isinstance(result, tuple) else result
                 rec = {'key': batch[0].key, 'status': 'failed',
                        'error_type': type(exc).__name__,
                        'error': f'{type(exc).__name__}: {exc}'}
-                records = [(rec, json.dumps(rec))]
-            for rec, text in records:
-                _write_text(out / 'samples' / f"{rec['key']}.json", text)
-                stats['ran'] += 1
-                stats['failed'] += rec['status'] != 'ok'
-                progress.update(rec['status'] != 'ok')
-                if rec.get('sample_wall_time') is not None:
-                    sample_times.append(rec['sample_wall_time'])
+                received.append((rec, json.dumps(rec)))
+            while received:
+                keep(*received[0])
+                received.pop(0)
             submit()
     except KeyboardInterrupt:
+        # what had arrived is written before the interrupt goes on: a signal in the middle
+        # of a write leaves neither a .tmp file nor a finished sample unrecorded
         client.cancel(list(futures))
+        for rec, text in received:
+            keep(rec, text)
         progress.close()
         raise
+    finally:
+        stats['ran'] += len(written)
+        stats['failed'] += sum(written.values())
 
 
 def _client(scheduler: str | None, workers: int | None):

@@ -126,23 +126,23 @@ def load():
     return lib
 
 
-def _mirrored() -> dict[tuple[str, str], object]:
-    """The Python code the kernel mirrors, as imported: every function and class of its
-    modules, and every attribute of those classes."""
+def _mirrored() -> list[tuple[object, str, object]]:
+    """The Python code the kernel mirrors, as imported: (module or class, name, object) of
+    every function and class of its modules, and of every attribute of those classes."""
     from coil_deploy.core.control import base, constraints, joint
     from coil_deploy.core.growth import rate, source
     from coil_deploy.core.loop import steps
     from coil_deploy.core.model import dynamics, kinematics
     from coil_deploy.core.plant import physics
     from coil_deploy.core.safety import sensor_checks, storage, supervisor
-    code: dict[tuple[str, str], object] = {}
+    code = []
     for module in (base, constraints, joint, rate, source, steps, dynamics, kinematics,
                    physics, sensor_checks, storage, supervisor, fused):
         for name, obj in vars(module).items():
             if callable(obj) and getattr(obj, '__module__', None) == module.__name__:
-                code[module.__name__, name] = obj
+                code.append((module, name, obj))
                 for attr, value in vars(obj).items() if isinstance(obj, type) else ():
-                    code[f'{module.__name__}.{name}', attr] = value
+                    code.append((obj, attr, value))
     return code
 
 
@@ -152,16 +152,10 @@ MIRRORED = _mirrored()
 def replaced() -> str | None:
     """Mirrored Python code replaced since import (a monkeypatch, a fault injected into a
     controller): the kernel would not compute what that code now does."""
-    import importlib
-    for (owner, name), obj in MIRRORED.items():
-        module, _, cls = owner.partition('.')
-        if not cls:
-            now = vars(sys.modules[owner]).get(name)
-        else:
-            mod = importlib.import_module(owner.rsplit('.', 1)[0])
-            now = vars(getattr(mod, owner.rsplit('.', 1)[1])).get(name)
-        if now is not obj:
-            return f'{owner}.{name} was replaced (the kernel mirrors the original)'
+    for owner, name, obj in MIRRORED:
+        if vars(owner).get(name) is not obj:
+            where = getattr(owner, '__qualname__', None) or owner.__name__
+            return f'{where}.{name} was replaced (the kernel mirrors the original)'
     return None
 
 

@@ -145,21 +145,20 @@ static int in_convex(const Region *g, double x, double y)
 }
 
 /* ---- growth (rate.CoilGrowth.set_rate with its ratio) ---- */
-static double ratio_at(TickState *s, const Growth *g, const double *table, double injected)
+static double ratio_at(const Growth *g, const double *table, double injected)
 {   /* sin(phi) at the injected length: the constant, or GrowthRatio.__call__ */
     double index;
     if (g->n_table == 0) return g->ratio;
     if (!isfinite(injected)) { FAIL(F_RAISES); return 0.0; }
     if (injected > g->warn_above && !g->warned) { FAIL(F_PYTHON); return 0.0; }   /* logs */
     index = floor(div_(injected, g->delta_l) + g->boundary_slack);
-    (void)s;
     return table[index < 0.0 ? 0 : index > (double)(g->n_table - 1) ? g->n_table - 1
                                                                     : (int64_t)index];
 }
 
-static void set_rate(TickState *s, Growth *g, const double *table, double tau_in)
+static void set_rate(Growth *g, const double *table, double tau_in)
 {   /* CoilGrowth.set_rate (Eqs. A-5, 2-35) */
-    g->r_t = ratio_at(s, g, table, g->injected) * tau_in;
+    g->r_t = ratio_at(g, table, g->injected) * tau_in;
     g->r_m = g->rho_c * tau_in;
     g->tau_in = tau_in; g->has_tau_in = 1;
 }
@@ -227,8 +226,7 @@ static double delta_w_bisection(const Region *g, double x, double y, double w, d
 }
 
 /* ---- storage watch (storage.py) ---- */
-static void fit_weights(TickState *s, const double *times, int n, double *c, double *d,
-                        double *tm_out)
+static void fit_weights(const double *times, int n, double *c, double *d, double *tm_out)
 {   /* storage.fit_weights (S6) */
     double tau[MAX_WINDOW] = {0}, sq[MAX_WINDOW] = {0}, a00 = (double)n;
     double tm = div_(sum_(times, n), (double)n), s1, s2, s3, s4, det;
@@ -255,7 +253,6 @@ static void fit_weights(TickState *s, const double *times, int n, double *c, dou
         d[i] = i10 + i11 * x + i12 * x * x;
     }
     *tm_out = tm;
-    (void)s;
 }
 
 static double dot_sum(const double *a, const double *b, int n)
@@ -291,7 +288,7 @@ static void storage_fit(TickState *s, double *tm, double *qh, double *vh, double
         for (int i = 0; i < 3; ++i) sums[i] = wc->sums[hit][i];
         *tm = times[0] + wc->off[hit];
     } else {
-        fit_weights(s, times, n, cbuf, dbuf, tm);
+        fit_weights(times, n, cbuf, dbuf, tm);
         sums[0] = dot_sum(c, c, n); sums[1] = dot_sum(d, d, n); sums[2] = dot_sum(c, d, n);
         if (regular) {
             int i = (int)st->wc_n;
@@ -611,16 +608,15 @@ static int64_t next_event(const TickState *s)
 static void plant_advance(TickState *s, int64_t n)
 {   /* Plant.advance with CoilGrowth.set_rate; then PlantStep.advance's finite check */
     Growth *g = &s->pg;
-    double q[4], xs[7];
-    set_rate(s, g, s->ratio_table[0], s->injection);
+    double q[4];
+    set_rate(g, s->ratio_table[0], s->injection);
     if (s->fault) return;
     q[0] = s->w; q[1] = g->t_c; q[2] = g->m_c; q[3] = g->injected;
     plant_steps(s->kp, s->x, q, (int)n, s->h, s->tau[0], s->tau[1], s->wdot, g->r_t, g->r_m,
                 s->injection);
     s->w = q[0]; g->t_c = q[1]; g->m_c = q[2]; g->injected = q[3];
     s->tick += n;
-    for (int i = 0; i < 6; ++i) xs[i] = s->x[i];
-    if (!isfinite(sum_(xs, 6) + s->w)) FAIL(F_RAISES);      /* FloatingPointError */
+    if (!isfinite(sum_(s->x, 6) + s->w)) FAIL(F_RAISES);    /* FloatingPointError */
 }
 
 /* ---- one control tick: fused.run_nodes's loop body ---- */
@@ -701,7 +697,7 @@ static void growth_step(TickState *s, int64_t k, const Inputs *in, Outputs *out)
     if (s->has_last_tick && k > s->last_tick) {
         double tau_in = in->has_injection ? in->injection : 0.0, dt;
         if (tau_in == 0.0) tau_in = 0.0;            /* (inputs.get(INJECTION) or 0.0) */
-        set_rate(s, g, s->ratio_table[1], tau_in);
+        set_rate(g, s->ratio_table[1], tau_in);
         dt = (double)(k - s->last_tick) * s->h;
         g->t_c += g->r_t * dt;
         g->m_c += g->r_m * dt;
